@@ -1,0 +1,7 @@
+"""The ALH plug-in (Appendix B, Algorithm 3): hypothesis model, weak-model learning, localized
+hypotheses, adaptive rollout. It knows nothing about the learning agent that uses it."""
+
+from alh_wrappers.model import NORM_EPS, HypothesisModel, normalize
+from alh_wrappers.wrapper import HypothesisObservationWrapper
+
+__all__ = ["NORM_EPS", "HypothesisModel", "HypothesisObservationWrapper", "normalize"]

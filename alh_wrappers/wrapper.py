@@ -1,0 +1,137 @@
+"""HypothesisObservationWrapper: append the (adaptive) hypothesis h'_0 to every observation."""
+
+from __future__ import annotations
+
+import multiprocessing
+import sys
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from alh_wrappers.model import HypothesisModel
+
+
+def _built_for_async_vector_env() -> bool:
+    """True in an AsyncVectorEnv worker, or while AsyncVectorEnv.__init__ builds its probe env in
+    this process (caught there, the user gets the error in the main process, not a dead pipe)."""
+    if multiprocessing.current_process().name.startswith("Worker<AsyncVectorEnv"):
+        return True
+    init_code = gym.vector.AsyncVectorEnv.__init__.__code__
+    frame = sys._getframe(1)
+    while frame is not None:
+        if frame.f_code is init_code:
+            return True
+        frame = frame.f_back
+    return False
+
+
+class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Observations become [s, h'] with h' the current hypothesis (Algorithm 1).
+
+    * On reset, h' is the model's *live* h_0 (read at that moment, so it follows training).
+    * ``adaptive=True``: after each step, h' = normalize(h' + M({(s, a, r)})) with the previous
+      raw observation s, the executed action a and the reward r. ``adaptive=False``: h' stays
+      the live h_0 (ALH-g data collection and the ``no-adaptation`` ablation).
+    * The observation space is ``Box(float32)`` of size |s| + d_H; the raw observation is the
+      first |s| entries and is also kept as ``raw_observation``.
+
+    The wrapper shares ``model`` with the agent, so it must run in the agent's process: use it
+    directly or inside ``gym.vector.SyncVectorEnv`` (each sub-env keeps and resets its own h'),
+    never inside ``AsyncVectorEnv``, whose workers would each hold a stale copy of the model.
+    A pickled wrapper drops the model; give it back with ``set_model`` after unpickling.
+
+    Example:
+        >>> import gymnasium as gym, envs
+        >>> from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
+        >>> env = gym.make("MultiNormEnv-v0")
+        >>> model = HypothesisModel.for_env(env, hidden_dim=64)
+        >>> env = HypothesisObservationWrapper(env, model, adaptive=True)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs.shape  # 1 state entry + 64 hypothesis entries
+        (65,)
+        >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        >>> round(float(np.linalg.norm(obs[1:])), 4)  # h' after one adaptive step is a unit vector
+        1.0
+    """
+
+    def __init__(self, env: gym.Env, model: HypothesisModel, adaptive: bool = True):
+        if isinstance(env, gym.vector.VectorEnv):
+            raise TypeError(
+                "HypothesisObservationWrapper wraps a single env: wrap each sub-env inside "
+                "gym.vector.SyncVectorEnv([...]) instead of the vector env."
+            )
+        if _built_for_async_vector_env():
+            raise RuntimeError(
+                "HypothesisObservationWrapper cannot run in an AsyncVectorEnv: its worker processes would "
+                "hold stale copies of the hypothesis model; use "
+                "gym.vector.SyncVectorEnv so that every sub-env shares the live model."
+            )
+        gym.utils.RecordConstructorArgs.__init__(self, model=model, adaptive=adaptive)
+        super().__init__(env)
+        space = env.observation_space
+        if not (isinstance(space, spaces.Box) and len(space.shape) == 1):
+            raise TypeError(f"HypothesisObservationWrapper needs a flat Box observation space, got {space}.")
+        if not (isinstance(env.action_space, spaces.Box) and len(env.action_space.shape) == 1):
+            raise TypeError(f"HypothesisObservationWrapper needs a flat Box action space, got {env.action_space}.")
+        if (model.obs_dim, model.action_dim) != (space.shape[0], env.action_space.shape[0]):
+            raise ValueError(
+                f"the model was built for |s| = {model.obs_dim}, |a| = {model.action_dim}, but the env "
+                f"has |s| = {space.shape[0]}, |a| = {env.action_space.shape[0]}."
+            )
+        self.model = model
+        self.adaptive = adaptive
+        self.obs_dim = space.shape[0]
+        inf = np.full(model.hypothesis_dim, np.inf, dtype=np.float32)
+        self.observation_space = spaces.Box(
+            low=np.concatenate([space.low.astype(np.float32), -inf]),
+            high=np.concatenate([space.high.astype(np.float32), inf]),
+            dtype=np.float32,
+        )
+        self.hypothesis: torch.Tensor | None = None
+        self.raw_observation: np.ndarray | None = None
+
+    def set_model(self, model: HypothesisModel) -> None:
+        """Attach the live model again (after unpickling, e.g. when resuming a checkpoint)."""
+        self.model = model
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["model"] = None  # a pickled copy of the model would silently go stale
+        return state
+
+    def _augment(self, raw: np.ndarray) -> np.ndarray:
+        self.raw_observation = raw
+        h = self.hypothesis.detach().cpu().numpy()
+        return np.concatenate([np.asarray(raw, dtype=np.float32), h.astype(np.float32)])
+
+    def _check_model(self) -> None:
+        if self.model is None:
+            raise RuntimeError("this unpickled HypothesisObservationWrapper has no model: call set_model(model).")
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self._check_model()
+        raw, info = self.env.reset(seed=seed, options=options)
+        self.hypothesis = self.model.h0.detach().clone()
+        return self._augment(raw), info
+
+    def step(self, action):
+        self._check_model()
+        previous = self.raw_observation
+        raw, reward, terminated, truncated, info = self.env.step(action)
+        if self.adaptive:
+            model = self.model
+            device = model.h0.device
+            with torch.no_grad():
+                x = torch.as_tensor(
+                    np.concatenate([np.asarray(previous, np.float32).reshape(-1),
+                                    np.asarray(action, np.float32).reshape(-1),
+                                    np.asarray([reward], np.float32)]),
+                    device=device,
+                )
+                self.hypothesis = model.incremental(self.hypothesis, x)
+        else:
+            self.hypothesis = self.model.h0.detach().clone()
+        return self._augment(raw), reward, terminated, truncated, info

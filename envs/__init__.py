@@ -1,0 +1,14 @@
+"""Environments of the ALH paper. Importing this package registers ``MultiNormEnv-v0``."""
+
+from gymnasium.envs.registration import register, registry
+
+from envs.multinorm import GLOBAL_MAXIMUM, MultiNormEnv, multinorm_reward
+
+__all__ = ["GLOBAL_MAXIMUM", "MultiNormEnv", "multinorm_reward"]
+
+if "MultiNormEnv-v0" not in registry:
+    register(
+        id="MultiNormEnv-v0",
+        entry_point="envs.multinorm:MultiNormEnv",
+        max_episode_steps=100,
+    )

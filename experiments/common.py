@@ -1,0 +1,84 @@
+"""What the experiment commands share: loading an agent script as a module, and running many
+training runs as subprocesses, a few at a time, skipping the ones that already finished."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DONE = "done.json"
+
+
+def load_script(name: str):
+    """Import cleanrl_alh/<name>.py (its Args, networks and helpers) without running it."""
+    spec = importlib.util.spec_from_file_location(f"script_{name}", ROOT / "cleanrl_alh" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def run_dir_inside(folder: Path) -> Path:
+    """The single run folder that a script wrote under --runs-dir ``folder``."""
+    runs = sorted(p for p in (folder / "runs").iterdir() if p.is_dir())
+    if len(runs) != 1:
+        raise RuntimeError(f"expected one run folder in {folder / 'runs'}, found {len(runs)}")
+    return runs[0]
+
+
+def is_done(folder: Path, config: dict) -> bool:
+    marker = folder / DONE
+    return marker.is_file() and json.loads(marker.read_text()) == config
+
+
+def mark_done(folder: Path, config: dict) -> None:
+    tmp = folder / (DONE + ".tmp")
+    tmp.write_text(json.dumps(config, indent=1, sort_keys=True))
+    os.replace(tmp, folder / DONE)
+
+
+def run_all(jobs: list[tuple[Path, list[str], dict]], workers: int, finish=None) -> list[Path]:
+    """Run each (folder, script argv, config) job as `python <argv> --runs-dir folder/runs`.
+
+    A folder whose done.json holds the same config is skipped; an unfinished one resumes from its
+    checkpoint when it has one (argv should then carry --checkpoint-frequency), else it is
+    cleared and run again. ``finish(folder)`` runs after a successful run, before it is marked done.
+    Returns the folders of the runs that failed (their log is folder/log.txt).
+    """
+    todo = [(f, argv, c) for f, argv, c in jobs if not is_done(f, c)]
+    print(f"{len(jobs) - len(todo)} of {len(jobs)} runs already finished; running {len(todo)} "
+          f"with {workers} at a time", flush=True)
+    failed = []
+
+    def one(folder: Path, argv: list[str], config: dict):
+        checkpoints = sorted(folder.glob("runs/*/checkpoint.pt"))
+        if checkpoints:
+            argv = [*argv, "--resume", str(checkpoints[-1])]
+        else:
+            if folder.exists():
+                shutil.rmtree(folder)
+            folder.mkdir(parents=True)
+        with open(folder / "log.txt", "a") as log:
+            code = subprocess.call([sys.executable, *argv, "--runs-dir", str(folder / "runs")],
+                                   stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+        if code == 0:
+            if finish is not None:
+                finish(folder)
+            mark_done(folder, config)
+        return folder, code
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(one, *job) for job in todo]
+        for n, future in enumerate(as_completed(futures), 1):
+            folder, code = future.result()
+            status = "done" if code == 0 else f"FAILED (exit {code}, see {folder / 'log.txt'})"
+            print(f"[{n}/{len(todo)}] {folder.name}: {status}", flush=True)
+            if code != 0:
+                failed.append(folder)
+    return failed

@@ -1,0 +1,48 @@
+import importlib.util
+import os
+import warnings
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+os.environ.setdefault("MUJOCO_GL", "egl")
+# The test networks are tiny: one thread is faster, and two test processes never fight over OpenMP threads.
+torch.set_num_threads(1)
+
+# check_env warnings that cannot be avoided, each for a stated reason:
+UNAVOIDABLE_CHECK_ENV_WARNINGS = [
+    # SPEC.md fixes MultiNormEnv's action space to [-6, 6]; gymnasium recommends [-1, 1].
+    ".*symmetric and normalized space.*",
+    # check_env is asked to check a wrapper, which is the point of the wrapper tests.
+    ".*is different from the unwrapped version.*",
+    # h_0 is a free parameter, so the hypothesis part of the observation is unbounded.
+    ".*Box observation space (minimum|maximum) value is .*infinity.*",
+]
+
+
+def check_env_strict(env, allowed=(), **kwargs):
+    """gymnasium's check_env with every warning an error, except the ones named in ``allowed``."""
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        for pattern in allowed:
+            warnings.filterwarnings("ignore", message=pattern)
+        check_env(env, **kwargs)
+
+
+def load_script(name):
+    """Import cleanrl_alh/<name>.py as a module, as a researcher who copied the file would run it."""
+    path = ROOT / "cleanrl_alh" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"script_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def td3():
+    return load_script("td3_alh")

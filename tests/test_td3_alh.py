@@ -1,0 +1,217 @@
+import ast
+import os
+import subprocess
+import sys
+from dataclasses import fields, replace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from tests.conftest import ROOT
+
+SCRIPT = ROOT / "cleanrl_alh" / "td3_alh.py"
+TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
+            hypothesis_hidden_dim=16, eval_frequency=100, eval_episodes=2, log_frequency=50, progress=False,
+            save_model=True, cuda=False, torch_threads=1)
+
+
+def tiny_args(td3, tmp_path, **overrides):
+    return td3.Args(**{**TINY, "runs_dir": str(tmp_path), **overrides})
+
+
+def run_dir_of(tmp_path):
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    return run
+
+
+def scalars(run_dir):
+    acc = EventAccumulator(str(run_dir))
+    acc.Reload()
+    return {tag: [e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+def read_eval_csv(run_dir):
+    return (run_dir / "eval.csv").read_text()
+
+
+VARIANTS = {
+    "ALH-g": {},
+    "ALH-a": {"adaptive": True},
+    "no-detach": {"detach": False},
+    "no-localization": {"localization": False},
+    "no-adaptation": {"adaptation": False},
+    "plain-TD3": {"hypothesis": False},
+    "bias-scheme": {"bias_scheme": True, "adaptive": True},
+    "truncation-as-terminal": {"truncation_as_terminal": True},
+}
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_smoke_run_on_multinorm(td3, tmp_path, variant):
+    args = tiny_args(td3, tmp_path, **VARIANTS[variant])
+    rows = td3.main(args)
+    run = run_dir_of(tmp_path)
+    assert [r["step"] for r in rows] == [100, 200, 300]
+    csv_lines = read_eval_csv(run).splitlines()
+    assert csv_lines[0] == "step,mean,std,return_0,return_1" and len(csv_lines) == 4
+    tags = scalars(run)
+    for tag in ["losses/qf1_loss", "losses/qf2_loss", "losses/actor_loss", "losses/qf1_values", "charts/SPS",
+                "eval/episodic_return", "charts/episodic_return"]:
+        assert tag in tags, tag
+    saved = torch.load(run / "td3_alh.cleanrl_model", weights_only=False)
+    assert {"actor", "qf1", "qf2", "target_actor", "qf1_target", "qf2_target"} <= set(saved)
+    # targets trail the online networks after soft updates
+    assert not torch.equal(saved["actor"]["fc1.weight"], saved["target_actor"]["fc1.weight"])
+    if args.hypothesis:
+        assert tags["hypothesis/h0_norm"][-1] > 0  # h_0 starts at zero: the weak model was updated
+        for tag in ["hypothesis/weak_model_loss", "hypothesis/diversity", "hypothesis/distance_h1"]:
+            assert tag in tags, tag
+        assert saved["hypothesis_model"]["parameters"]["h0"].norm() > 0
+        assert saved["last_eval_h"].shape == (64,)
+    else:
+        assert "hypothesis_model" not in saved and not any(t.startswith("hypothesis/") for t in tags)
+
+
+@pytest.mark.parametrize("variant", ["ALH-a", "plain-TD3"])
+def test_smoke_run_on_hopper(td3, tmp_path, variant):
+    args = tiny_args(td3, tmp_path, env_id="Hopper-v4", hypothesis_hidden_dim=32, total_timesteps=250,
+                     eval_frequency=250, eval_episodes=1, **VARIANTS[variant])
+    rows = td3.main(args)
+    assert [r["step"] for r in rows] == [250]
+    assert "losses/actor_loss" in scalars(run_dir_of(tmp_path))
+
+
+def test_bias_scheme_trains_from_200_260_with_zero_warmup_and_evaluates_from_0_600(td3, tmp_path):
+    args = tiny_args(td3, tmp_path, bias_scheme=True, total_timesteps=100, eval_frequency=100, eval_episodes=6,
+                     save_eval_states=True)
+    td3.main(args)
+    run = run_dir_of(tmp_path)
+    states = np.load(run / "eval_states.npz")
+    starts = [states[k][0, 0] for k in states.files]
+    assert len(starts) == 6 and (min(starts) < 200 or max(starts) > 260)  # evaluation from U(0, 600)
+    tags = scalars(run)
+    # warm-up actions are zero: every training episode stays at its start in [200, 260] for 100 steps
+    assert tags["charts/episodic_length"] == [100.0]
+
+
+@pytest.mark.parametrize("env_id, extra", [("MultiNormEnv-v0", {}),
+                                           ("Hopper-v4", {"hypothesis_hidden_dim": 32})])
+def test_resume_gives_identical_evaluations(td3, tmp_path, env_id, extra):
+    common = dict(env_id=env_id, adaptive=True, total_timesteps=400, eval_frequency=100, learning_starts=150,
+                  save_model=False, **extra)
+    td3.main(tiny_args(td3, tmp_path / "full", **common))
+    td3.main(tiny_args(td3, tmp_path / "half", **{**common, "total_timesteps": 250, "checkpoint_frequency": 250}))
+    half = run_dir_of(tmp_path / "half")
+    td3.main(tiny_args(td3, tmp_path / "half", **common, resume=str(half / "checkpoint.pt")))
+    assert read_eval_csv(half) == read_eval_csv(run_dir_of(tmp_path / "full"))
+    assert len(read_eval_csv(half).splitlines()) == 5
+
+
+def test_resume_refuses_other_algorithm_flags(td3, tmp_path):
+    td3.main(tiny_args(td3, tmp_path, total_timesteps=150, checkpoint_frequency=150, save_model=False))
+    ckpt = run_dir_of(tmp_path) / "checkpoint.pt"
+    with pytest.raises(td3.ConfigError, match="--gamma"):
+        td3.main(tiny_args(td3, tmp_path, total_timesteps=300, gamma=0.5, resume=str(ckpt)))
+
+
+def test_same_seed_same_run_and_other_seed_differs(td3, tmp_path):
+    a = td3.main(tiny_args(td3, tmp_path / "a", save_model=False))
+    b = td3.main(tiny_args(td3, tmp_path / "b", save_model=False))
+    c = td3.main(tiny_args(td3, tmp_path / "c", save_model=False, seed=2))
+    assert a == b and a != c
+
+
+def test_evaluate_checkpoint_reports_mean_and_std(td3, tmp_path, capsys):
+    td3.main(tiny_args(td3, tmp_path, total_timesteps=200, adaptive=True))
+    path = str(run_dir_of(tmp_path) / "td3_alh.cleanrl_model")
+    adaptive = td3.evaluate_checkpoint(td3.Args(evaluate_checkpoint=path, eval_episodes=3, cuda=False))
+    fixed = td3.evaluate_checkpoint(td3.Args(evaluate_checkpoint=path, eval_episodes=3, adaptation=False,
+                                             cuda=False))
+    out = capsys.readouterr().out
+    assert "adaptive h'" in out and "fixed h_0" in out and "mean return" in out and "+-" in out
+    assert len(adaptive) == len(fixed) == 3 and adaptive != fixed
+
+
+class NaNRewardEnv(gym.Env):
+    observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, np.float32), float("nan"), False, False, {}
+
+
+def test_nan_loss_stops_with_loss_name_and_step_and_keeps_checkpoint(td3, tmp_path):
+    gym.register("NaNRewardEnv-v0", entry_point=NaNRewardEnv, max_episode_steps=50)
+    ckpt_args = tiny_args(td3, tmp_path, env_id="NaNRewardEnv-v0", checkpoint_frequency=100, save_model=False)
+    with pytest.raises(FloatingPointError, match=r"loss \w+ became nan at step 149"):
+        td3.main(ckpt_args)
+    ckpt = torch.load(run_dir_of(tmp_path) / "checkpoint.pt", weights_only=False)
+    assert ckpt["step"] == 100  # written before the first update; nothing written after the failure
+
+
+def cli(*flags):
+    env = {**os.environ, "COLUMNS": "400"}
+    return subprocess.run([sys.executable, str(SCRIPT), *flags], capture_output=True, text=True, env=env,
+                          timeout=120)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--learning-starts", "100", "--batch-size", "256"], "--learning-starts (100) must be at least --batch-size"),
+    (["--mini-batch-size", "300"], "--mini-batch-size must be in [1, --batch-size = 256]"),
+    (["--batch-size", "0"], "--batch-size must be positive"),
+    (["--hypothesis-dim", "-4"], "--hypothesis-dim must be positive"),
+    (["--env-id", "NoSuchEnv-v9"], "unknown environment id 'NoSuchEnv-v9'"),
+    (["--env-id", "CartPole-v1"], "CartPole-v1 has a Discrete action space"),
+    (["--env-id", "Hopper-v4", "--bias-scheme"], "--bias-scheme only applies to MultiNormEnv-v0"),
+    (["--resume", "/nonexistent/checkpoint.pt"], "checkpoint '/nonexistent/checkpoint.pt' does not exist"),
+])
+def test_bad_flags_end_with_one_clear_sentence(flags, message):
+    result = cli(*flags, "--total-timesteps", "10", "--runs-dir", "/tmp/td3-alh-bad-flags")
+    assert result.returncode != 0
+    assert "Traceback" not in result.stderr
+    assert f"td3_alh.py: error: {message}" in result.stderr
+
+
+def test_corrupt_checkpoint_is_a_clear_error(tmp_path):
+    bad = tmp_path / "checkpoint.pt"
+    bad.write_bytes(b"\x00not a checkpoint at all")
+    for flag in ["--resume", "--evaluate-checkpoint"]:
+        result = cli(flag, str(bad))
+        assert result.returncode != 0 and "Traceback" not in result.stderr
+        assert "is corrupt or not a checkpoint" in result.stderr
+
+
+def field_docstrings(script, class_name="Args"):
+    """Each dataclass field's docstring, read from the script's source as tyro reads it."""
+    tree = ast.parse(script.read_text())
+    (cls,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == class_name]
+    body = cls.body
+    docs = {}
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def test_help_lists_every_field_with_its_docstring(td3):
+    result = cli("--help")
+    assert result.returncode == 0
+    text = " ".join(result.stdout.replace("│", " ").split())
+    docs = field_docstrings(SCRIPT)
+    assert set(docs) == {f.name for f in fields(td3.Args)}
+    for name, doc in docs.items():
+        assert f"--{name.replace('_', '-')}" in text, name
+        assert doc[:40] in text, (name, doc)
+
+
+def test_non_positive_values_are_caught_in_process(td3, tmp_path):
+    for field in ["total_timesteps", "eval_episodes", "delta_mem", "hypothesis_hidden_dim"]:
+        with pytest.raises(td3.ConfigError, match=field.replace("_", "-")):
+            td3.check_args(replace(tiny_args(td3, tmp_path), **{field: 0}))
