@@ -99,7 +99,9 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["model"] = None  # a pickled copy of the model would silently go stale
+        # a pickled copy of the model would silently go stale: drop it, also from the recorded kwargs
+        state["model"] = None
+        state["_saved_kwargs"] = {**state["_saved_kwargs"], "model": None}
         return state
 
     def _augment(self, raw: np.ndarray) -> np.ndarray:

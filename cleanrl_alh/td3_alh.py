@@ -258,7 +258,8 @@ class ReplayBuffer:
 
     def state_dict(self):
         return {"pos": self.pos, "size": self.size,
-                "data": {name: tensor[: self.size].cpu() for name, tensor in self.data.items()}}
+                # clone: saving a view of the preallocated tensors would write all of their storage
+                "data": {name: tensor[: self.size].clone().cpu() for name, tensor in self.data.items()}}
 
     def load_state_dict(self, state):
         self.pos, self.size = state["pos"], state["size"]
@@ -290,7 +291,7 @@ def restore_envs(snapshot, model):
     import mujoco
 
     vector_env = cloudpickle.loads(snapshot["pickled"])
-    for env, saved in zip(vector_env.envs, snapshot["mujoco"]):
+    for env, saved in zip(vector_env.envs, snapshot["mujoco"], strict=True):
         if saved is not None:
             sim = env.unwrapped
             mujoco.mj_setState(sim.model, sim.data, saved[0], mujoco.mjtState.mjSTATE_INTEGRATION)
@@ -424,8 +425,8 @@ def main(args: Args):
         wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
                    config=vars(args), name=run_name, monitor_gym=True, save_code=True)
     writer = SummaryWriter(run_dir)
-    writer.add_text("hyperparameters", "|param|value|\n|-|-|\n%s"
-                    % "\n".join(f"|{key}|{value}|" for key, value in vars(args).items()))
+    table = "\n".join(f"|{key}|{value}|" for key, value in vars(args).items())
+    writer.add_text("hyperparameters", f"|param|value|\n|-|-|\n{table}")
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -452,6 +453,9 @@ def main(args: Args):
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
     action_low, action_high = envs.single_action_space.low, envs.single_action_space.high
+    # per-dimension bounds (CleanRL clamps with the first dimension's only)
+    action_low_t = torch.as_tensor(action_low, dtype=torch.float32, device=device)
+    action_high_t = torch.as_tensor(action_high, dtype=torch.float32, device=device)
 
     actor, qf1, qf2 = build_agent(args, envs, device)
     qf1_target, qf2_target = build_agent(args, envs, device)[1:]
@@ -568,7 +572,7 @@ def main(args: Args):
                 clipped_noise = (torch.randn_like(a) * args.policy_noise).clamp(
                     -args.noise_clip, args.noise_clip) * target_actor.action_scale
                 next_state_actions = (target_actor(data["next_obs"], h_next) + clipped_noise).clamp(
-                    envs.single_action_space.low[0], envs.single_action_space.high[0])
+                    action_low_t, action_high_t)
                 qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h_next)
                 qf2_next_target = qf2_target(data["next_obs"], next_state_actions, h_next)
                 min_qf_next_target = torch.min(qf1_next_target, qf2_next_target)

@@ -43,42 +43,49 @@ def mark_done(folder: Path, config: dict) -> None:
     os.replace(tmp, folder / DONE)
 
 
-def run_all(jobs: list[tuple[Path, list[str], dict]], workers: int, finish=None) -> list[Path]:
-    """Run each (folder, script argv, config) job as `python <argv> --runs-dir folder/runs`.
+def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[Path, int]:
+    """Run `python <argv> --runs-dir folder/runs`, logging to folder/log.txt.
 
-    A folder whose done.json holds the same config is skipped; an unfinished one resumes from its
-    checkpoint when it has one (argv should then carry --checkpoint-frequency), else it is
-    cleared and run again. ``finish(folder)`` runs after a successful run, before it is marked done.
-    Returns the folders of the runs that failed (their log is folder/log.txt).
-    """
-    todo = [(f, argv, c) for f, argv, c in jobs if not is_done(f, c)]
+    An unfinished folder resumes from its checkpoint when it has one (argv should then carry
+    --checkpoint-frequency), else it is cleared first. ``finish(folder)`` runs after a successful
+    run, before the folder is marked done. Returns (folder, exit code)."""
+    checkpoints = sorted(folder.glob("runs/*/checkpoint.pt"))
+    if checkpoints:
+        argv = [*argv, "--resume", str(checkpoints[-1])]
+    else:
+        if folder.exists():
+            shutil.rmtree(folder)
+        folder.mkdir(parents=True)
+    with open(folder / "log.txt", "a") as log:
+        code = subprocess.call([sys.executable, *argv, "--runs-dir", str(folder / "runs")],
+                               stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    if code == 0:
+        if finish is not None:
+            finish(folder)
+        mark_done(folder, config)
+    return folder, code
+
+
+def report(folder: Path, code: int, n: int, total: int) -> None:
+    status = "done" if code == 0 else f"FAILED (exit {code}, see {folder / 'log.txt'})"
+    print(f"[{n}/{total}] {folder.name}: {status}", flush=True)
+
+
+def run_all(jobs: list[tuple[Path, list[str], dict]], workers: int, finish=None) -> list[Path]:
+    """Run the (folder, script argv, config) jobs with ``run_one``, ``workers`` at a time.
+
+    A folder whose done.json holds the same config is skipped. Returns the folders of the runs
+    that failed (their log is folder/log.txt)."""
+    todo = [job for job in jobs if not is_done(job[0], job[2])]
     print(f"{len(jobs) - len(todo)} of {len(jobs)} runs already finished; running {len(todo)} "
           f"with {workers} at a time", flush=True)
     failed = []
-
-    def one(folder: Path, argv: list[str], config: dict):
-        checkpoints = sorted(folder.glob("runs/*/checkpoint.pt"))
-        if checkpoints:
-            argv = [*argv, "--resume", str(checkpoints[-1])]
-        else:
-            if folder.exists():
-                shutil.rmtree(folder)
-            folder.mkdir(parents=True)
-        with open(folder / "log.txt", "a") as log:
-            code = subprocess.call([sys.executable, *argv, "--runs-dir", str(folder / "runs")],
-                                   stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
-        if code == 0:
-            if finish is not None:
-                finish(folder)
-            mark_done(folder, config)
-        return folder, code
-
+    # threads suffice: each run is its own process, the threads only wait for them
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = [pool.submit(one, *job) for job in todo]
+        futures = [pool.submit(run_one, *job, finish=finish) for job in todo]
         for n, future in enumerate(as_completed(futures), 1):
             folder, code = future.result()
-            status = "done" if code == 0 else f"FAILED (exit {code}, see {folder / 'log.txt'})"
-            print(f"[{n}/{len(todo)}] {folder.name}: {status}", flush=True)
+            report(folder, code, n, len(todo))
             if code != 0:
                 failed.append(folder)
     return failed

@@ -76,7 +76,7 @@ def fraction_near_maximum(states: np.ndarray) -> float:
 def plot_state_distributions(runs, scheme, path: Path, gamma=0.25):
     agents = [a for a in AGENTS if (a, scheme) in runs]
     fig, axes = plt.subplots(1, len(agents), figsize=(4.2 * len(agents), 3.4), squeeze=False, sharey=True)
-    for ax, agent in zip(axes[0], agents):
+    for ax, agent in zip(axes[0], agents, strict=True):
         seeds = runs[(agent, scheme)]
         steps = sorted(seeds[0]["states"])
         hist = np.stack([np.histogram(np.concatenate([r["states"][s] for r in seeds if s in r["states"]]),
@@ -101,7 +101,7 @@ def plot_value_curves(runs, path: Path):
     fig, axes = plt.subplots(1, len(schemes), figsize=(6 * len(schemes), 3.6), squeeze=False)
     grid = next(iter(runs.values()))[0]["value"]["grid"]
     reward = multinorm_reward(grid)
-    for ax, scheme in zip(axes[0], schemes):
+    for ax, scheme in zip(axes[0], schemes, strict=True):
         ax.plot(grid, (reward - reward.min()) / (reward.max() - reward.min()), color="gray", linestyle=":",
                 label="true reward (normalised)")
         for agent in AGENTS:
@@ -129,7 +129,7 @@ def curves(seeds):
 def plot_eval_returns(runs, path: Path):
     schemes = [s for s in SCHEMES if any((a, s) in runs for a in AGENTS)]
     fig, axes = plt.subplots(1, len(schemes), figsize=(6 * len(schemes), 3.6), squeeze=False)
-    for ax, scheme in zip(axes[0], schemes):
+    for ax, scheme in zip(axes[0], schemes, strict=True):
         for agent in AGENTS:
             if (agent, scheme) in runs:
                 steps, mean, std = curves(runs[(agent, scheme)])

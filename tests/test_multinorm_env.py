@@ -26,7 +26,8 @@ def test_paper_exponent_width_is_an_option():
     # With 15 in the exponent the peak height is unchanged (the normaliser keeps 20) but it is narrower.
     assert multinorm_reward(480, width=15.0) == pytest.approx(multinorm_reward(480), abs=1e-6)
     assert multinorm_reward(500, width=15.0) < multinorm_reward(500)
-    assert multinorm_reward(500, width=15.0) == pytest.approx(27 / (20 * np.sqrt(2 * np.pi)) * np.exp(-0.5 * (20 / 15) ** 2), abs=1e-6)
+    expected = 27 / (20 * np.sqrt(2 * np.pi)) * np.exp(-0.5 * (20 / 15) ** 2)
+    assert multinorm_reward(500, width=15.0) == pytest.approx(expected, abs=1e-6)
 
 
 def test_spaces_and_transition():

@@ -110,6 +110,15 @@ def test_resume_gives_identical_evaluations(td3, tmp_path, env_id, extra):
     assert len(read_eval_csv(half).splitlines()) == 5
 
 
+def test_checkpoint_holds_only_the_filled_part_of_the_replay_buffer(td3, tmp_path):
+    td3.main(tiny_args(td3, tmp_path, buffer_size=1_000_000, total_timesteps=150, checkpoint_frequency=150,
+                       save_model=False))
+    ckpt = run_dir_of(tmp_path) / "checkpoint.pt"
+    # networks and Adam states take about 4 MB; the preallocated 1M-row buffer alone would add 20 MB
+    assert ckpt.stat().st_size < 8_000_000
+    assert torch.load(ckpt, weights_only=False)["replay_buffer"]["data"]["obs"].shape == (150, 1)
+
+
 def test_resume_refuses_other_algorithm_flags(td3, tmp_path):
     td3.main(tiny_args(td3, tmp_path, total_timesteps=150, checkpoint_frequency=150, save_model=False))
     ckpt = run_dir_of(tmp_path) / "checkpoint.pt"
@@ -194,7 +203,7 @@ def field_docstrings(script, class_name="Args"):
     (cls,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == class_name]
     body = cls.body
     docs = {}
-    for node, nxt in zip(body, body[1:]):
+    for node, nxt in zip(body, body[1:], strict=False):
         if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
             docs[node.target.id] = " ".join(nxt.value.value.split())
     return docs

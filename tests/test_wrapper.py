@@ -51,7 +51,7 @@ def test_adaptive_hypothesis_follows_hand_computed_sequence(model):
 def test_non_adaptive_hypothesis_stays_the_live_h0(model):
     env = HypothesisObservationWrapper(gym.make("MultiNormEnv-v0"), model, adaptive=False)
     env.reset(seed=0)
-    for k in range(3):
+    for _ in range(3):
         with torch.no_grad():
             model.h0.add_(0.1)
         obs, *_ = env.step(np.array([1.0], np.float32))

@@ -1,0 +1,149 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from experiments import aggregate, sweep
+
+TINY = ["--envs", "MultiNormEnv-v0", "--variants", "td3-plain", "td3-alh-a", "--seeds", "1",
+        "--total-timesteps", "400", "--learning-starts", "300", "--eval-frequency", "200", "--eval-episodes", "1",
+        "--checkpoint-frequency", "200"]
+
+
+def finished(results):
+    return sorted(p.name for p in results.iterdir() if (p / "done.json").is_file())
+
+
+def test_variants_cover_both_agents_and_every_ablation():
+    assert len(sweep.VARIANTS) == 18
+    assert sweep.VARIANTS["td3-alh-a-no-adaptation"] == ("td3", ["--adaptive", "--no-adaptation"])
+    assert sweep.VARIANTS["ddpg-plain"] == ("ddpg", ["--no-hypothesis"])
+    assert len(sweep.PRESETS["paper"]["envs"]) == 8 and sweep.PRESETS["paper"]["seeds"] == 10
+
+
+def test_tiny_sweep_on_the_local_backend(tmp_path):
+    sweep.main([*TINY, "--results", str(tmp_path), "--jobs", "2"])
+    assert finished(tmp_path) == ["MultiNormEnv-v0__td3-alh-a__seed1", "MultiNormEnv-v0__td3-plain__seed1"]
+    for name in finished(tmp_path):
+        lines = (tmp_path / name / "eval.csv").read_text().splitlines()
+        assert [line.split(",")[0] for line in lines] == ["step", "200", "400"]
+
+
+def test_skip_finished_and_resume_unfinished_runs(tmp_path):
+    opts_results = tmp_path / "grid"
+    sweep.main([*TINY, "--variants", "td3-plain", "--results", str(opts_results), "--jobs", "1"])
+    done_marker = opts_results / "MultiNormEnv-v0__td3-plain__seed1" / "done.json"
+    stamp = done_marker.stat().st_mtime_ns
+    # an interrupted run: the same job stopped after its first checkpoint (step 200)
+    (job,) = [j for j in sweep.build_jobs(_opts(opts_results)) if "td3-alh-a" in j[0].name]
+    folder, argv, _ = job
+    half = [("200" if prev == "--total-timesteps" else a) for prev, a in zip(["", *argv[:-1]], argv, strict=True)]
+    folder.mkdir(parents=True)
+    subprocess.run([sys.executable, *half, "--runs-dir", str(folder / "runs")], check=True, capture_output=True)
+    assert not (folder / "done.json").exists() and len(list(folder.glob("runs/*/checkpoint.pt"))) == 1
+
+    sweep.main([*TINY, "--results", str(opts_results), "--jobs", "2"])
+    assert done_marker.stat().st_mtime_ns == stamp  # the finished run was skipped
+    assert len(list(folder.glob("runs/*"))) == 1  # resumed in its own run folder, not started afresh
+    # and the resumed run equals an uninterrupted one
+    fresh = tmp_path / "fresh"
+    sweep.main([*TINY, "--variants", "td3-alh-a", "--results", str(fresh), "--jobs", "1"])
+    assert (folder / "eval.csv").read_text() == (fresh / folder.name / "eval.csv").read_text()
+
+
+def _opts(results):
+    import argparse
+
+    values = dict(sweep.PRESETS["small"], envs=["MultiNormEnv-v0"], variants=["td3-plain", "td3-alh-a"], seeds=1,
+                  total_timesteps=400, learning_starts=300, eval_frequency=200, eval_episodes=1)
+    return argparse.Namespace(**values, results=results, cpus_per_run=1, gpus_per_run=0.0, checkpoint_frequency=200)
+
+
+def test_tiny_sweep_on_a_local_ray_instance(tmp_path):
+    ray = pytest.importorskip("ray")
+    # normal priority for the workers (Ray's default niceness 15 starves them when CI is busy)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _system_config={"worker_niceness": 0})
+    try:
+        sweep.main([*TINY, "--results", str(tmp_path), "--backend", "ray"])
+    finally:
+        ray.shutdown()
+    assert finished(tmp_path) == ["MultiNormEnv-v0__td3-alh-a__seed1", "MultiNormEnv-v0__td3-plain__seed1"]
+    config = json.loads((tmp_path / "MultiNormEnv-v0__td3-alh-a__seed1" / "done.json").read_text())
+    assert "--adaptive" in config["argv"]
+
+
+def write_run(results, env, variant, seed, returns, steps=(100, 200, 300)):
+    folder = results / f"{env}__{variant}__seed{seed}"
+    folder.mkdir(parents=True)
+    lines = ["step,mean,std,return_0"] + [f"{s},{r},0,{r}" for s, r in zip(steps, returns, strict=True)]
+    (folder / "eval.csv").write_text("\n".join(lines) + "\n")
+    (folder / "done.json").write_text("{}")
+
+
+@pytest.fixture
+def synthetic(tmp_path):
+    write_run(tmp_path, "EnvA-v4", "td3-plain", 1, [0, 10, 20])
+    write_run(tmp_path, "EnvA-v4", "td3-plain", 2, [0, 20, 10])
+    write_run(tmp_path, "EnvA-v4", "td3-alh-g", 1, [5, 30, 40])
+    write_run(tmp_path, "EnvA-v4", "td3-alh-g", 2, [5, 50, 20])
+    write_run(tmp_path, "EnvB-v4", "td3-plain", 1, [1, 2, 3])
+    write_run(tmp_path, "EnvB-v4", "td3-plain", 2, [1, 2, 5])
+    write_run(tmp_path, "EnvB-v4", "td3-alh-g", 1, [1, 1, 1])
+    write_run(tmp_path, "EnvB-v4", "td3-alh-g", 2, [1, 1, 1])
+    return tmp_path
+
+
+def test_table1_best_point_std_and_normalised_scores_known_by_hand(synthetic):
+    t1 = aggregate.table1(aggregate.load(synthetic))
+    # EnvA: seed means plain [0, 15, 15] -> best 15 (std of [10, 20] = 5); alh-g [5, 40, 30] -> 40 (std 10)
+    assert t1["EnvA-v4"]["td3-plain"] == pytest.approx((15, 5, 0))
+    assert t1["EnvA-v4"]["td3-alh-g"] == pytest.approx((40, 10, 100))
+    # EnvB: plain [1, 2, 4] -> 4 (std of [3, 5] = 1); alh-g [1, 1, 1] -> 1 (std 0)
+    assert t1["EnvB-v4"]["td3-plain"] == pytest.approx((4, 1, 100))
+    assert t1["EnvB-v4"]["td3-alh-g"] == pytest.approx((1, 0, 0))
+
+
+def test_final_scores_iqm_and_probability_of_improvement_known_by_hand(synthetic):
+    scores = aggregate.final_scores(aggregate.load(synthetic))
+    # EnvA finals: plain [20, 10] (mean 15), alh-g [40, 20] (mean 30): lo 15, hi 30
+    np.testing.assert_allclose(scores["td3-plain"]["EnvA-v4"], [100 / 3, -100 / 3])
+    np.testing.assert_allclose(scores["td3-alh-g"]["EnvA-v4"], [500 / 3, 100 / 3])
+    # EnvB finals: plain [3, 5] (mean 4), alh-g [1, 1] (mean 1): lo 1, hi 4
+    np.testing.assert_allclose(scores["td3-plain"]["EnvB-v4"], [200 / 3, 400 / 3])
+    np.testing.assert_allclose(scores["td3-alh-g"]["EnvB-v4"], [0, 0])
+    iqm_plain, lo, hi = aggregate.iqm_with_ci(scores["td3-plain"])
+    assert iqm_plain == pytest.approx(50.0)  # middle two of [-33.3, 33.3, 66.7, 133.3]
+    assert lo <= iqm_plain <= hi
+    assert aggregate.iqm_with_ci(scores["td3-alh-g"])[0] == pytest.approx(100 / 6)  # middle of [0, 0, 33.3, 166.7]
+    # EnvA: 3 wins and 1 tie of 4 pairs = 0.875; EnvB: 0; average 0.4375
+    p, lo, hi = aggregate.improvement_with_ci(scores["td3-alh-g"], scores["td3-plain"])
+    assert p == pytest.approx(0.4375) and lo <= p <= hi
+
+
+def test_table2_percent_of_full_method(tmp_path):
+    write_run(tmp_path, "HalfCheetah-v4", "td3-alh-g", 1, [5, 30, 40])
+    write_run(tmp_path, "HalfCheetah-v4", "td3-alh-g", 2, [5, 50, 20])  # mean [5, 40, 30]
+    write_run(tmp_path, "HalfCheetah-v4", "td3-alh-g-no-detach", 1, [0, 20, 10])
+    write_run(tmp_path, "HalfCheetah-v4", "td3-alh-g-no-detach", 2, [0, 20, 30])  # mean [0, 20, 20]
+    rows = aggregate.table2(aggregate.load(tmp_path), "HalfCheetah-v4", "td3")
+    as_dict = {(agg, setting): cells["ALH-G"] for agg, setting, cells in rows}
+    assert as_dict[("Max", "our")] == pytest.approx(100)
+    assert as_dict[("Max", "no-detach")] == pytest.approx(50)  # 20 / 40
+    assert as_dict[("Average", "no-detach")] == pytest.approx(100 * (40 / 3) / 25)
+
+
+def test_aggregate_command_writes_tables_and_figures(synthetic, tmp_path_factory):
+    out = tmp_path_factory.mktemp("out")
+    aggregate.main(["--results", str(synthetic), "--out", str(out)])
+    text = (out / "results.md").read_text()
+    assert "| EnvA-v4 | 40.00 ± 10.00 | 15.00 ± 5.00 |" in text  # columns sorted: td3-alh-g, td3-plain
+    assert "| Avg (normalised) | 50.00 | 50.00 |" in text
+    assert "| td3-alh-g > td3-plain | 0.44 |" in text
+    assert (out / "curves_td3.png").stat().st_size > 0
+
+
+def test_aggregate_without_results_is_a_clear_error(tmp_path):
+    with pytest.raises(SystemExit, match="no finished runs"):
+        aggregate.main(["--results", str(tmp_path)])
