@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 import collections
-import importlib.util
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -23,7 +23,9 @@ from pathlib import Path
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from experiments.common import load_script  # noqa: E402
+
 VARIANTS = {
     "td3-plain": ("td3_alh", {"hypothesis": False}),
     "td3-alh-g": ("td3_alh", {}),
@@ -32,13 +34,6 @@ VARIANTS = {
     "ddpg-alh-a": ("ddpg_alh", {"adaptive": True}),
 }
 BASELINE = {"td3_alh": "td3-plain", "ddpg_alh": "ddpg-plain"}
-
-
-def load_script(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "cleanrl_alh" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 class MatmulRecorder(TorchDispatchMode):

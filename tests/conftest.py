@@ -1,10 +1,11 @@
-import importlib.util
 import os
 import warnings
 from pathlib import Path
 
 import pytest
 import torch
+
+from experiments.common import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -32,15 +33,6 @@ def check_env_strict(env, allowed=(), **kwargs):
         for pattern in allowed:
             warnings.filterwarnings("ignore", message=pattern)
         check_env(env, **kwargs)
-
-
-def load_script(name):
-    """Import cleanrl_alh/<name>.py as a module, as a researcher who copied the file would run it."""
-    path = ROOT / "cleanrl_alh" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"script_{name}", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="session")

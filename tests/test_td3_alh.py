@@ -119,6 +119,14 @@ def test_checkpoint_holds_only_the_filled_part_of_the_replay_buffer(td3, tmp_pat
     assert torch.load(ckpt, weights_only=False)["replay_buffer"]["data"]["obs"].shape == (150, 1)
 
 
+def test_capture_video_records_training_episodes(td3, tmp_path):
+    pytest.importorskip("moviepy")
+    td3.main(tiny_args(td3, tmp_path, capture_video=True, total_timesteps=200, checkpoint_frequency=200,
+                       save_model=False))
+    videos = list((run_dir_of(tmp_path) / "videos").glob("*.mp4"))
+    assert videos and all(v.stat().st_size > 0 for v in videos)
+
+
 def test_resume_refuses_other_algorithm_flags(td3, tmp_path):
     td3.main(tiny_args(td3, tmp_path, total_timesteps=150, checkpoint_frequency=150, save_model=False))
     ckpt = run_dir_of(tmp_path) / "checkpoint.pt"
