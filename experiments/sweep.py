@@ -6,7 +6,7 @@ of td3_alh.py or ddpg_alh.py, on a local process pool or as Ray tasks.
     python experiments/aggregate.py --results experiments/results/sweep_small
 
 Presets (every value can be overridden by its flag):
-  small: Hopper-v4 and HalfCheetah-v4; td3-plain, td3-alh-g, td3-alh-a; 3 seeds; 15k steps with
+  small: Hopper-v4 and HalfCheetah-v4; td3-plain, td3-alh-g, td3-alh-a; 2 seeds; 15k steps with
          5k random warm-up steps; evaluation every 2500 steps over 5 episodes.
   paper: the eight tasks in their v4 versions; every TD3 and DDPG variant; 10 seeds; 1M steps,
          25k warm-up; evaluation every 5000 steps over 10 episodes.
@@ -41,7 +41,7 @@ PAPER_ENVS = ["HalfCheetah-v4", "Hopper-v4", "Walker2d-v4", "Ant-v4", "Humanoid-
               "InvertedDoublePendulum-v4", "InvertedPendulum-v4"]
 PRESETS = {
     "small": dict(envs=["Hopper-v4", "HalfCheetah-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"],
-                  seeds=3, total_timesteps=15_000, learning_starts=5_000, eval_frequency=2_500, eval_episodes=5),
+                  seeds=2, total_timesteps=15_000, learning_starts=5_000, eval_frequency=2_500, eval_episodes=5),
     "paper": dict(envs=PAPER_ENVS, variants=list(VARIANTS), seeds=10, total_timesteps=1_000_000,
                   learning_starts=25_000, eval_frequency=5_000, eval_episodes=10),
 }

@@ -1,3 +1,6 @@
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -74,6 +77,13 @@ def test_gym_make_works_without_prior_import_and_with_the_module_prefix():
     obs, _ = env.reset(seed=0)
     assert 0 <= obs[0] <= 600
     assert env.spec.max_episode_steps == 100
+
+
+def test_module_prefix_registers_in_a_fresh_interpreter():
+    code = ("import gymnasium as gym; obs, _ = gym.make('envs:MultiNormEnv-v0').reset(seed=0); "
+            "assert 0 <= obs[0] <= 600; print(obs)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
 
 
 def test_same_seed_same_trajectory():

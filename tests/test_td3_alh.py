@@ -164,6 +164,7 @@ class NaNRewardEnv(gym.Env):
         return np.zeros(2, np.float32), float("nan"), False, False, {}
 
 
+@pytest.mark.filterwarnings("ignore:.*The reward is a NaN value")
 def test_nan_loss_stops_with_loss_name_and_step_and_keeps_checkpoint(td3, tmp_path):
     gym.register("NaNRewardEnv-v0", entry_point=NaNRewardEnv, max_episode_steps=50)
     ckpt_args = tiny_args(td3, tmp_path, env_id="NaNRewardEnv-v0", checkpoint_frequency=100, save_model=False)
