@@ -398,7 +398,7 @@ def check_env_spaces(env_id, env_kwargs):
                           "(Box) action space.")
     if not (isinstance(obs_space, gym.spaces.Box) and len(obs_space.shape) == 1):
         raise ConfigError(f"{env_id} has observation space {obs_space}; this script needs a flat Box.")
-    return obs_space.shape[0]
+    return obs_space.shape[0], act_space
 
 
 def main(args: Args):
@@ -415,7 +415,7 @@ def main(args: Args):
         run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     run_dir = os.path.join(args.runs_dir, run_name)
     env_kwargs = {"init_range": (200.0, 260.0)} if args.bias_scheme else {}
-    obs_dim = check_env_spaces(args.env_id, env_kwargs)
+    obs_dim, action_space = check_env_spaces(args.env_id, env_kwargs)
 
     if args.track:
         try:
@@ -440,7 +440,7 @@ def main(args: Args):
 
     model = None
     if args.hypothesis:
-        model = HypothesisModel(obs_dim, gym.make(args.env_id, **env_kwargs).action_space.shape[0],
+        model = HypothesisModel(obs_dim, action_space.shape[0],
                                 hypothesis_dim=args.hypothesis_dim, hidden_dim=args.hypothesis_hidden_dim,
                                 learning_rate=args.hypothesis_learning_rate, h0_learning_rate=args.h0_learning_rate,
                                 sigma=args.sigma, noise_scale=args.hypothesis_noise_scale,
@@ -666,14 +666,13 @@ def evaluate_checkpoint(args: Args):
                     "seed": args.seed, "evaluate_checkpoint": args.evaluate_checkpoint})
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
     env_kwargs = {"init_range": (200.0, 260.0)} if saved.bias_scheme else {}
-    obs_dim = check_env_spaces(saved.env_id, env_kwargs)
-    probe = gym.make(saved.env_id, **env_kwargs)
+    obs_dim, action_space = check_env_spaces(saved.env_id, env_kwargs)
     h_dim = saved.hypothesis_dim if saved.hypothesis else 0
-    actor = Actor(obs_dim, probe.action_space, h_dim).to(device)
+    actor = Actor(obs_dim, action_space, h_dim).to(device)
     actor.load_state_dict(ckpt["actor"])
     model = None
     if saved.hypothesis:
-        model = HypothesisModel(obs_dim, probe.action_space.shape[0], hypothesis_dim=saved.hypothesis_dim,
+        model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=saved.hypothesis_dim,
                                 hidden_dim=saved.hypothesis_hidden_dim).to(device)
         model.load_state_dict(ckpt["hypothesis_model"])
     returns, _, _ = evaluate(actor, model, saved, device, args.seed + 200_000)
