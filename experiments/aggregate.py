@@ -181,6 +181,7 @@ def report(runs, out: Path) -> str:
     for v in variants:
         point, lo, hi = iqm_with_ci(scores[v])
         n = sum(len(x) for x in scores[v].values())
+        point, lo, hi = (round(x, 1) + 0.0 for x in (point, lo, hi))  # + 0.0: no "-0.0" in the table
         lines.append(f"| {v} | {n} | {point:.1f} | [{lo:.1f}, {hi:.1f}] |")
     pairs = [(f"{a}-{m}", f"{a}-plain") for a in ("td3", "ddpg") for m in ("alh-g", "alh-a")
              if f"{a}-{m}" in scores and f"{a}-plain" in scores]
@@ -204,7 +205,7 @@ def report(runs, out: Path) -> str:
     for agent in ("td3", "ddpg"):
         main_variants = [f"{agent}-{m}" for m in ("plain", "alh-g", "alh-a") if f"{agent}-{m}" in variants]
         if main_variants:
-            plot_curves(runs, main_variants, out / f"curves_{agent}.png", f"{agent.upper()} and ALH on {agent}")
+            plot_curves(runs, main_variants, out / f"curves_{agent}.png", f"{agent.upper()}: plain, ALH-g and ALH-a")
     return "\n".join(lines) + "\n"
 
 
