@@ -575,10 +575,13 @@ def main(args: Args):
                 if model is not None and not args.detach:
                     # the critic step changed M in place: rebuild h' (same multisets) for the actor
                     h = model.localized(s, a, r, b_mini, indices, detach=False, localization=args.localization)
+                # the actor step needs no gradient for the critic's weights: skip computing it
+                qf1.requires_grad_(False)
                 actor_loss = -qf1(s, actor(s, h), h).mean()
                 actor_optimizer.zero_grad()
                 actor_loss.backward()
                 actor_optimizer.step()
+                qf1.requires_grad_(True)
 
                 # update the target network
                 with torch.no_grad():
