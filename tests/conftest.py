@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from experiments.common import load_script
 
@@ -33,6 +34,22 @@ def check_env_strict(env, allowed=(), **kwargs):
         for pattern in allowed:
             warnings.filterwarnings("ignore", message=pattern)
         check_env(env, **kwargs)
+
+
+# Helpers for the agent scripts' run folders.
+def run_dir_of(tmp_path):
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    return run
+
+
+def scalars(run_dir):
+    acc = EventAccumulator(str(run_dir))
+    acc.Reload()
+    return {tag: [e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+def read_eval_csv(run_dir):
+    return (run_dir / "eval.csv").read_text()
 
 
 @pytest.fixture(scope="session")

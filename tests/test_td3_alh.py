@@ -8,9 +8,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from tests.conftest import ROOT
+from tests.conftest import ROOT, read_eval_csv, run_dir_of, scalars
 
 SCRIPT = ROOT / "cleanrl_alh" / "td3_alh.py"
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -20,21 +19,6 @@ TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, 
 
 def tiny_args(td3, tmp_path, **overrides):
     return td3.Args(**{**TINY, "runs_dir": str(tmp_path), **overrides})
-
-
-def run_dir_of(tmp_path):
-    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
-    return run
-
-
-def scalars(run_dir):
-    acc = EventAccumulator(str(run_dir))
-    acc.Reload()
-    return {tag: [e.value for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
-
-
-def read_eval_csv(run_dir):
-    return (run_dir / "eval.csv").read_text()
 
 
 VARIANTS = {
