@@ -2,6 +2,8 @@ import os
 import warnings
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -50,6 +52,20 @@ def scalars(run_dir):
 
 def read_eval_csv(run_dir):
     return (run_dir / "eval.csv").read_text()
+
+
+class NaNRewardEnv(gym.Env):
+    """Rewards NaN at every step: the agents must stop with a clear message."""
+
+    observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, np.float32), float("nan"), False, False, {}
 
 
 @pytest.fixture(scope="session")

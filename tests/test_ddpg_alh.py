@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import ROOT, load_script, read_eval_csv, run_dir_of, scalars
+from tests.conftest import ROOT, NaNRewardEnv, load_script, read_eval_csv, run_dir_of, scalars
 
 SCRIPT = ROOT / "cleanrl_alh" / "ddpg_alh.py"
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -274,18 +274,6 @@ def test_evaluate_checkpoint_reports_mean_and_std(ddpg, trained, capsys):
     assert f"mean return {np.mean(adaptive):.2f} +- {np.std(adaptive):.2f}" in out
     assert len(adaptive) == len(fixed) == 3
     assert from_ckpt == adaptive  # the checkpoint holds the same agent as the saved model
-
-
-class NaNRewardEnv(gym.Env):
-    observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
-    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(2, np.float32), {}
-
-    def step(self, action):
-        return np.zeros(2, np.float32), float("nan"), False, False, {}
 
 
 def test_nan_loss_stops_with_loss_name_and_step_and_keeps_checkpoint(ddpg, tmp_path):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import ROOT, read_eval_csv, run_dir_of, scalars
+from tests.conftest import ROOT, NaNRewardEnv, read_eval_csv, run_dir_of, scalars
 
 SCRIPT = ROOT / "cleanrl_alh" / "td3_alh.py"
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -134,18 +134,6 @@ def test_evaluate_checkpoint_reports_mean_and_std(td3, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "adaptive h'" in out and "fixed h_0" in out and "mean return" in out and "+-" in out
     assert len(adaptive) == len(fixed) == 3 and adaptive != fixed
-
-
-class NaNRewardEnv(gym.Env):
-    observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
-    action_space = gym.spaces.Box(-1, 1, (1,), np.float32)
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(2, np.float32), {}
-
-    def step(self, action):
-        return np.zeros(2, np.float32), float("nan"), False, False, {}
 
 
 @pytest.mark.filterwarnings("ignore:.*The reward is a NaN value")
