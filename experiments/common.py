@@ -39,13 +39,16 @@ def is_done(folder: Path, config: dict) -> bool:
     if not marker.is_file():
         return False
     saved = json.loads(marker.read_text())
-    saved.pop("wall_s", None)  # how long the last invocation took: not part of the run's identity
+    for timing in ("wall_s", "resumed"):  # how long the last invocation took: not part of the run's identity
+        saved.pop(timing, None)
     return saved == config
 
 
-def mark_done(folder: Path, config: dict, wall_s: float | None = None) -> None:
+def mark_done(folder: Path, config: dict, wall_s: float | None = None, resumed: bool = False) -> None:
+    """done.json: the run's config, plus the wall time of the invocation that finished it and whether
+    that invocation resumed a checkpoint (then wall_s covers only the last part of the run)."""
     tmp = folder / (DONE + ".tmp")
-    record = config if wall_s is None else {**config, "wall_s": round(wall_s, 1)}
+    record = config if wall_s is None else {**config, "wall_s": round(wall_s, 1), "resumed": resumed}
     tmp.write_text(json.dumps(record, indent=1, sort_keys=True))
     os.replace(tmp, folder / DONE)
 
@@ -79,7 +82,7 @@ def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[P
         if code == 0:
             if finish is not None:
                 finish(folder)
-            mark_done(folder, config, time.time() - start)
+            mark_done(folder, config, time.time() - start, resumed=bool(checkpoints))
     return folder, code
 
 

@@ -10,13 +10,15 @@ Writes into --out (default: <results>/figures):
                                                                  panel per run: rows seeds, columns agents)
   value_curves.png                                               (Figures 3 and 6: mean and IQR over seeds)
   eval_returns.png                                               (Figure 7: mean and min-max over seeds)
-  results.md                                                     (arrival per seed, arrival rates, fixed-step table)
+  results.md                                                     (arrival per seed, arrival rates, fixed-step
+                                                                 table, time per run)
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import re
 import sys
@@ -78,9 +80,11 @@ def load_results(results: Path):
         steps, returns = read_eval_csv(folder / "eval.csv")
         with np.load(folder / "value_curve.npz") as v:
             value = {"grid": v["grid"], "normalised": v["normalised"]}
+        done = json.loads((folder / "done.json").read_text())
         runs[(match["agent"], match["scheme"])].append(
             {"seed": int(match["seed"]), "steps": steps, "returns": returns,
-             "states": read_eval_states(folder / "eval_states.npz"), "value": value})
+             "states": read_eval_states(folder / "eval_states.npz"), "value": value,
+             "wall_s": None if done.get("resumed") else done.get("wall_s")})
     if not runs:
         raise SystemExit(f"plot_case_study.py: error: no finished runs in {results}; run experiments/case_study.py")
     return {key: sorted(seeds, key=lambda r: r["seed"]) for key, seeds in runs.items()}
@@ -184,10 +188,29 @@ def fixed_step_table(runs) -> str:
     return "\n".join(lines) + "\n"
 
 
+def time_table(runs) -> str:
+    """Wall time per run from done.json; a run finished by a resumed invocation has only its last
+    part timed, so it is left out of the times (counted in 'resumed')."""
+    lines = ["| scheme | agent | runs | resumed | median wall time (s) | min–max (s) | sum (CPU-min) |",
+             "|---|---|---|---|---|---|---|"]
+    for scheme, agent in present(runs):
+        seeds = runs[(agent, scheme)]
+        walls = [r["wall_s"] for r in seeds if r["wall_s"] is not None]
+        cells = ([f"{np.median(walls):.0f}", f"{min(walls):.0f}–{max(walls):.0f}", f"{sum(walls) / 60:.1f}"]
+                 if walls else ["–", "–", "–"])
+        counts = f"{len(seeds)} | {len(seeds) - len(walls)}"
+        lines.append(f"| {scheme} | {LABELS[agent]} | {counts} | " + " | ".join(cells) + " |")
+    lines += ["", "Wall time of each run's process as experiments/case_study.py measured it (done.json), on the "
+              "machine that ran it, with the runner's --jobs runs at a time; 'resumed': runs finished by an invocation "
+              "that resumed a checkpoint, whose time covers only that part and is left out."]
+    return "\n".join(lines) + "\n"
+
+
 def results_markdown(runs) -> str:
     return "\n".join(["## Arrival at s = 480, per seed", "", arrival_table(runs),
                       "## Arrival rate over seeds", "", rates_table(runs),
-                      "## Return and time near s = 480 at fixed steps", "", fixed_step_table(runs)])
+                      "## Return and time near s = 480 at fixed steps", "", fixed_step_table(runs),
+                      "## Time per run", "", time_table(runs)])
 
 
 def save_png(fig, path: Path) -> None:

@@ -62,7 +62,7 @@ def test_tiny_case_study_records_and_plots_every_file(tmp_path):
     plot_case_study.main(["--results", str(results), "--out", str(out)])
     assert sorted(p.name for p in out.iterdir()) == FILES_WRITTEN
     table = (out / "results.md").read_text()
-    assert table.count("| non-bias | TD3 |") == 3 and table.count("| bias | ALH-a |") == 3  # one row in each table
+    assert table.count("| non-bias | TD3 |") == 4 and table.count("| bias | ALH-a |") == 4  # one row in each table
     assert "return @ 600" in table and "near 480 @ 300" in table
 
 
@@ -149,7 +149,9 @@ def write_fake_run(results, agent, scheme, seed, near_counts, ret):
     np.savez(folder / "eval_states.npz", **episodes)
     grid = np.linspace(0, 600, 601)
     np.savez(folder / "value_curve.npz", grid=grid, raw=grid * seed, normalised=grid / 600)
-    (folder / "done.json").write_text(json.dumps({"agent": agent, "scheme": scheme, "seed": seed, "wall_s": 1.0}))
+    resumed = (agent, scheme, seed) == ("alh-a", "non-bias", 2)  # finished by a resumed invocation: not timed
+    (folder / "done.json").write_text(json.dumps({"agent": agent, "scheme": scheme, "seed": seed,
+                                                  "wall_s": 60.0 * seed, "resumed": resumed}))
 
 
 @pytest.fixture
@@ -165,7 +167,8 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
     markdown = plot_case_study.results_markdown(plot_case_study.load_results(fake_results))
     sections = markdown.split("## ")[1:]
     assert [s.splitlines()[0] for s in sections] == [
-        "Arrival at s = 480, per seed", "Arrival rate over seeds", "Return and time near s = 480 at fixed steps"]
+        "Arrival at s = 480, per seed", "Arrival rate over seeds", "Return and time near s = 480 at fixed steps",
+        "Time per run"]
     rows = [[line for line in s.splitlines() if line.startswith("|")] for s in sections]
     assert rows[0] == [
         "| scheme | agent | seed 1 | seed 2 |",
@@ -190,8 +193,15 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
         "| bias | ALH-g | 2 | -4.00 ± 1.00 | -4.00 ± 1.00 | -4.00 ± 1.00 | 0.00 ± 0.00 | 0.00 ± 0.00 | 0.25 ± 0.25 |",
         "| bias | ALH-a | 1 | -6.00 ± 0.00 | -6.00 ± 0.00 | -6.00 ± 0.00 | 0.20 ± 0.00 | 0.10 ± 0.00 | 0.00 ± 0.00 |",
     ]
+    assert rows[3][2:] == [
+        "| non-bias | TD3 | 2 | 0 | 90 | 60–120 | 3.0 |",
+        "| non-bias | ALH-a | 2 | 1 | 60 | 60–60 | 1.0 |",
+        "| bias | ALH-g | 2 | 0 | 90 | 60–120 | 3.0 |",
+        "| bias | ALH-a | 1 | 0 | 60 | 60–60 | 1.0 |",
+    ]
     for section in sections:  # every table is followed by its legend
-        assert section.rstrip().splitlines()[-1].startswith(("Arrival step of each run", "'arrived'", "'return'"))
+        assert section.rstrip().splitlines()[-1].startswith(
+            ("Arrival step of each run", "'arrived'", "'return'", "Wall time of each run"))
 
 
 def test_every_figure_is_written_and_modest_in_size(fake_results, tmp_path):

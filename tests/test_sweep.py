@@ -66,6 +66,9 @@ def test_skip_finished_and_resume_unfinished_runs(tmp_path):
     sweep.main([*TINY, "--results", str(opts_results), "--jobs", "2"])
     assert done_marker.stat().st_mtime_ns == stamp  # the finished run was skipped
     assert len(list(folder.glob("runs/*"))) == 1  # resumed in its own run folder, not started afresh
+    # done.json says which runs were finished by a resumed invocation (their wall time is partial)
+    assert json.loads((folder / "done.json").read_text())["resumed"] is True
+    assert json.loads(done_marker.read_text())["resumed"] is False
     # and the resumed run equals an uninterrupted one
     fresh = tmp_path / "fresh"
     sweep.main([*TINY, "--variants", "td3-alh-a", "--results", str(fresh), "--jobs", "1"])
