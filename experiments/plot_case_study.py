@@ -121,6 +121,20 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     return max(0.0, centre - half_width), min(1.0, centre + half_width)
 
 
+def fisher_one_sided(successes: int, n: int, base_successes: int, base_n: int) -> float:
+    """One-sided Fisher exact test that group A (successes of n) arrives more often than the baseline
+    (base_successes of base_n): the probability, with arrivals shuffled at random over the pooled
+    seeds, that A gets at least ``successes`` of them (hypergeometric tail).
+
+    Written out with math.comb because it is four lines and scipy is not a dependency."""
+    for k, m in ((successes, n), (base_successes, base_n)):
+        if m <= 0 or not 0 <= k <= m:
+            raise ValueError(f"need 0 <= successes <= n and n > 0, got {k} of {m}")
+    pooled, total = successes + base_successes, n + base_n
+    tail = sum(math.comb(pooled, k) * math.comb(total - pooled, n - k) for k in range(successes, min(pooled, n) + 1))
+    return tail / math.comb(total, n)
+
+
 def common_steps(seeds) -> list[int]:
     """The evaluation steps every given run has (runs of one grid share them; a mixed folder may not)."""
     return sorted(set.intersection(*[set(r["steps"].tolist()) for r in seeds]))
@@ -156,19 +170,28 @@ def arrival_table(runs) -> str:
 
 
 def rates_table(runs) -> str:
-    lines = ["| scheme | agent | seeds | last step | arrived | rate | 95% Wilson interval | median arrival step "
-             "| at 480 at the last step |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| scheme | agent | seeds | last step | arrived | rate | 95% Wilson interval | p vs TD3 "
+             "| median arrival step | at 480 at the last step |", "|---|---|---|---|---|---|---|---|---|---|"]
+
+    def arrivals_of(seeds):
+        return [a for a in (arrival_step(r["states"]) for r in seeds) if a is not None]
+
     for scheme, agent in present(runs):
         seeds = runs[(agent, scheme)]
-        arrivals = [a for a in (arrival_step(r["states"]) for r in seeds) if a is not None]
+        arrivals = arrivals_of(seeds)
         staying = sum(fraction_near_maximum(r["states"][max(r["states"])]) >= ARRIVAL_FRACTION for r in seeds)
         low, high = wilson_interval(len(arrivals), len(seeds))
+        base = runs.get(("td3", scheme))
+        p = ("–" if agent == "td3" or base is None
+             else f"{fisher_one_sided(len(arrivals), len(seeds), len(arrivals_of(base)), len(base)):.3f}")
         median = f"{np.median(arrivals):.0f}" if arrivals else "–"
         lines.append(f"| {scheme} | {LABELS[agent]} | {len(seeds)} | {common_steps(seeds)[-1]} | {len(arrivals)} "
-                     f"| {len(arrivals) / len(seeds):.2f} | [{low:.2f}, {high:.2f}] | {median} | {staying} |")
+                     f"| {len(arrivals) / len(seeds):.2f} | [{low:.2f}, {high:.2f}] | {p} | {median} | {staying} |")
     lines += ["", "'arrived': seeds with an arrival step (table above) within their budget; 'rate': arrived / seeds, "
-              f"with its 95% Wilson score interval (z = {Z95}); 'median arrival step': over the seeds that arrived "
-              "only; 'at 480 at the last step': seeds whose last evaluation still meets the arrival criterion."]
+              f"with its 95% Wilson score interval (z = {Z95}); 'p vs TD3': one-sided Fisher exact test that the "
+              "agent arrives more often than TD3 under the same scheme (small: unlikely by chance); 'median arrival "
+              "step': over the seeds that arrived only; 'at 480 at the last step': seeds whose last evaluation still "
+              "meets the arrival criterion."]
     return "\n".join(lines) + "\n"
 
 

@@ -107,6 +107,23 @@ def test_wilson_interval_rejects_impossible_counts():
             plot_case_study.wilson_interval(successes, n)
 
 
+@pytest.mark.parametrize("counts, p", [
+    ((4, 10, 0, 10), 210 / 4845),   # all 4 arrivals in A: C(10,4) / C(20,4)
+    ((2, 5, 0, 5), 10 / 45),        # C(5,2) / C(10,2)
+    ((3, 5, 1, 5), (4 * 15 + 6) / 252),  # A gets 3 or 4: (C(4,3)C(6,2) + C(4,4)C(6,1)) / C(10,5)
+    ((0, 10, 0, 10), 1.0),           # no arrivals anywhere: nothing to tell
+    ((0, 10, 5, 10), 1.0),           # A arriving at least 0 times is certain
+])
+def test_fisher_one_sided_matches_hand_computed_tails(counts, p):
+    assert plot_case_study.fisher_one_sided(*counts) == pytest.approx(p, abs=1e-12)
+
+
+def test_fisher_one_sided_rejects_impossible_counts():
+    for counts in [(1, 0, 0, 5), (3, 2, 0, 5), (0, 5, 6, 5)]:
+        with pytest.raises(ValueError):
+            plot_case_study.fisher_one_sided(*counts)
+
+
 def test_summary_steps_follow_the_budget_of_the_data():
     assert plot_case_study.summary_steps(list(range(5000, 100_001, 5000))) == [50_000, 75_000, 100_000]
     assert plot_case_study.summary_steps(list(range(5000, 2_000_001, 5000))) == [1_000_000, 1_500_000, 2_000_000]
@@ -178,11 +195,11 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
         "| bias | ALH-g | 400 | never |",
         "| bias | ALH-a | 100 |  |",
     ]
-    assert rows[1][2:] == [
-        "| non-bias | TD3 | 2 | 400 | 0 | 0.00 | [0.00, 0.66] | – | 0 |",
-        "| non-bias | ALH-a | 2 | 400 | 2 | 1.00 | [0.34, 1.00] | 250 | 2 |",
-        "| bias | ALH-g | 2 | 400 | 1 | 0.50 | [0.09, 0.91] | 400 | 1 |",
-        "| bias | ALH-a | 1 | 400 | 1 | 1.00 | [0.21, 1.00] | 100 | 0 |",
+    assert rows[1][2:] == [  # no bias TD3 in the folder: no p there; non-bias ALH-a 2/2 vs TD3 0/2: C(2,2)/C(4,2)
+        "| non-bias | TD3 | 2 | 400 | 0 | 0.00 | [0.00, 0.66] | – | – | 0 |",
+        "| non-bias | ALH-a | 2 | 400 | 2 | 1.00 | [0.34, 1.00] | 0.167 | 250 | 2 |",
+        "| bias | ALH-g | 2 | 400 | 1 | 0.50 | [0.09, 0.91] | – | 400 | 1 |",
+        "| bias | ALH-a | 1 | 400 | 1 | 1.00 | [0.21, 1.00] | – | 100 | 0 |",
     ]
     assert rows[2][0] == ("| scheme | agent | seeds | return @ 200 | return @ 300 | return @ 400 "
                           "| near 480 @ 200 | near 480 @ 300 | near 480 @ 400 |")
