@@ -1,7 +1,7 @@
 """Case study on MultiNormEnv (paper Sec. 2 and 4.2, Figures 3 to 7): TD3, ALH-g and ALH-a under
 the non-bias and the bias scheme, each run one process of td3_alh.py.
 
-    python experiments/case_study.py                  # the default budget: 5 seeds, 60k steps
+    python experiments/case_study.py                  # the default budget: 5 seeds, 50k steps
     python experiments/case_study.py --seeds 10 --total-timesteps 100000 --results DIR
     python experiments/case_study.py --paper          # the paper's budget: 2M steps, 10 seeds
     python experiments/plot_case_study.py             # figures and tables from the results
@@ -101,7 +101,7 @@ def main(argv=None):
     parser.add_argument("--paper", action="store_true",
                         help="the paper's budget: 2M steps, 10 seeds, 25k warm-up, evaluation every 5000 steps")
     parser.add_argument("--seeds", type=int, default=5, help="number of seeds (1, 2, ...)")
-    parser.add_argument("--total-timesteps", type=int, default=60_000)
+    parser.add_argument("--total-timesteps", type=int, default=50_000)
     parser.add_argument("--learning-starts", type=int, default=25_000)
     parser.add_argument("--eval-frequency", type=int, default=5000)
     parser.add_argument("--checkpoint-frequency", type=int, default=20_000,
