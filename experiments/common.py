@@ -39,7 +39,7 @@ def is_done(folder: Path, config: dict) -> bool:
     if not marker.is_file():
         return False
     saved = json.loads(marker.read_text())
-    for timing in ("wall_s", "resumed"):  # how long the last invocation took: not part of the run's identity
+    for timing in ("wall_s", "resumed"):  # about the last invocation, not part of the run's identity
         saved.pop(timing, None)
     return saved == config
 

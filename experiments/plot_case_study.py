@@ -172,18 +172,15 @@ def arrival_table(runs) -> str:
 def rates_table(runs) -> str:
     lines = ["| scheme | agent | seeds | last step | arrived | rate | 95% Wilson interval | p vs TD3 "
              "| median arrival step | at 480 at the last step |", "|---|---|---|---|---|---|---|---|---|---|"]
-
-    def arrivals_of(seeds):
-        return [a for a in (arrival_step(r["states"]) for r in seeds) if a is not None]
-
+    arrived = {key: [a for a in (arrival_step(r["states"]) for r in seeds) if a is not None]
+               for key, seeds in runs.items()}
     for scheme, agent in present(runs):
-        seeds = runs[(agent, scheme)]
-        arrivals = arrivals_of(seeds)
+        seeds, arrivals = runs[(agent, scheme)], arrived[(agent, scheme)]
         staying = sum(fraction_near_maximum(r["states"][max(r["states"])]) >= ARRIVAL_FRACTION for r in seeds)
         low, high = wilson_interval(len(arrivals), len(seeds))
-        base = runs.get(("td3", scheme))
-        p = ("–" if agent == "td3" or base is None
-             else f"{fisher_one_sided(len(arrivals), len(seeds), len(arrivals_of(base)), len(base)):.3f}")
+        base = ("td3", scheme)
+        p = ("–" if agent == "td3" or base not in runs
+             else f"{fisher_one_sided(len(arrivals), len(seeds), len(arrived[base]), len(runs[base])):.3f}")
         median = f"{np.median(arrivals):.0f}" if arrivals else "–"
         lines.append(f"| {scheme} | {LABELS[agent]} | {len(seeds)} | {common_steps(seeds)[-1]} | {len(arrivals)} "
                      f"| {len(arrivals) / len(seeds):.2f} | [{low:.2f}, {high:.2f}] | {p} | {median} | {staying} |")
