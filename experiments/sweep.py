@@ -13,6 +13,9 @@ Online presets (every value can be overridden by its flag):
   small: Hopper-v4 and HalfCheetah-v4; td3-plain, td3-alh-g, td3-alh-a; 2 seeds; 15k steps with
          5k random warm-up steps; evaluation every 2500 steps over 5 episodes. Time limits are
          handled correctly: the agents bootstrap through truncation (the scripts' default).
+  halfcheetah-150k: HalfCheetah-v4 in the paper preset's settings; td3-plain, td3-alh-g, td3-alh-a; 5 seeds;
+         150k steps (where the authors' runs already separate ALH from TD3; about 2.5 h here at two runs at
+         a time).
   paper: the eight tasks in their v4 versions; every TD3 and DDPG variant; 10 seeds; 1M steps,
          25k warm-up; evaluation every 5000 steps over 10 episodes; --truncation-as-terminal, the
          authors' time-limit setting (their gym v3 code stored `done_bool = float(done)`, so a
@@ -70,6 +73,9 @@ ONLINE_PRESETS = {
     "small": dict(envs=["Hopper-v4", "HalfCheetah-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"],
                   seeds=2, total_timesteps=15_000, learning_starts=5_000, eval_frequency=2_500, eval_episodes=5,
                   truncation_as_terminal=False),
+    "halfcheetah-150k": dict(envs=["HalfCheetah-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"], seeds=5,
+                             total_timesteps=150_000, learning_starts=25_000, eval_frequency=5_000, eval_episodes=10,
+                             truncation_as_terminal=True),
     "paper": dict(envs=PAPER_ENVS, variants=list(VARIANTS), seeds=10, total_timesteps=1_000_000,
                   learning_starts=25_000, eval_frequency=5_000, eval_episodes=10, truncation_as_terminal=True),
 }
@@ -119,10 +125,11 @@ def build_jobs(opts) -> list:
     their finished runs are still recognised."""
     jobs = []
     time_limit = ["--truncation-as-terminal"] if getattr(opts, "truncation_as_terminal", False) else []
-    for env_id in opts.envs:
-        for variant in opts.variants:
-            agent, flags = VARIANTS[variant]
-            for seed in range(1, opts.seeds + 1):
+    # seed by seed (every task and variant of seed 1, then of seed 2, ...): an interrupted grid has balanced seeds
+    for seed in range(1, opts.seeds + 1):
+        for env_id in opts.envs:
+            for variant in opts.variants:
+                agent, flags = VARIANTS[variant]
                 argv = [str(ROOT / "cleanrl_alh" / f"{agent}_alh.py"), "--env-id", env_id, *flags, *time_limit,
                         *seed_flags(opts, seed), "--learning-starts", str(opts.learning_starts),
                         *run_flags(opts, variant)]
@@ -206,14 +213,15 @@ def parse_args(argv=None):
     """Flags over the preset's values; the flags of the other setting (online or offline) are refused."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=list(PRESETS), default="small",
-                        help="see above; paper runs with --truncation-as-terminal (the authors' time limits), "
-                             "small bootstraps through truncation (the correct default)")
+                        help="see above; paper and halfcheetah-150k run with --truncation-as-terminal (the authors' "
+                             "time limits), small bootstraps through truncation (the correct default)")
     parser.add_argument("--envs", nargs="+", help="online: env ids (default: the preset's)")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), help="online: default: the preset's")
     parser.add_argument("--learning-starts", type=int, help="online: random warm-up steps")
     parser.add_argument("--truncation-as-terminal", action=argparse.BooleanOptionalAction, default=None,
                         help="online: treat time-limit truncation as terminal (the authors' setting; default: on "
-                             "for --preset paper, off, i.e. bootstrap through truncation, for --preset small)")
+                             "for --preset paper and halfcheetah-150k, off, i.e. bootstrap through truncation, for "
+                             "--preset small)")
     parser.add_argument("--datasets", nargs="+", help="offline: dataset ids, e.g. alh-small/hopper/medium-v0")
     parser.add_argument("--methods", nargs="+", choices=list(OFFLINE_METHODS), help="offline: default: the preset's")
     parser.add_argument("--ablations", action=argparse.BooleanOptionalAction, default=None,
