@@ -171,6 +171,15 @@ def write_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
     save_atomically(buffer.getvalue(), path)
 
 
+def write_value_curves(path: str, grid: np.ndarray, curves: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
+    """value_curves.npz, atomically: ``grid`` (G,), ``steps`` (E,), ``raw`` and ``normalised`` (E, G) from
+    ``curves`` = {evaluation step: (raw values, normalised values) over the grid}."""
+    steps = sorted(curves)
+    write_npz(path, {"grid": np.asarray(grid), "steps": np.array(steps, dtype=np.int64),
+                     "raw": np.stack([curves[k][0] for k in steps]),
+                     "normalised": np.stack([curves[k][1] for k in steps])})
+
+
 def snapshot_envs(vector_env) -> dict:
     """Everything needed to continue the vector env exactly: the pickled wrappers and sub-envs, plus
     each MuJoCo sub-env's full integration state and RNG (pickling a MuJoCo env rebuilds it fresh)."""

@@ -25,6 +25,7 @@ from cleanrl_alh.run_files import (
     check_finite,
     check_ranges,
     check_same_flags,
+    flag,
     load_checkpoint,
     non_negative,
     open_writer,
@@ -36,7 +37,9 @@ from cleanrl_alh.run_files import (
     snapshot_envs,
     write_eval_csv,
     write_npz,
+    write_value_curves,
 )
+from envs import VALUE_GRID, value_curve
 
 
 @dataclass
@@ -133,6 +136,9 @@ class Args:
     """number of episodes of each evaluation"""
     save_eval_states: bool = False
     """store the states visited by evaluation episodes in `runs/{run_name}/eval_states.npz`"""
+    save_value_curves: bool = False
+    """MultiNormEnv only: at every evaluation, store the critics' value curve over s' in [0, 600] (the paper's
+    value monitoring; an ALH critic gets the h' that evaluation left) in `runs/{run_name}/value_curves.npz`"""
     log_frequency: int = 100
     """write losses to TensorBoard every this many steps (the only host synchronisations)"""
     checkpoint_frequency: int = 0
@@ -201,8 +207,9 @@ def check_args(args: Args) -> None:
     if args.env_id not in gym.registry:
         raise ConfigError(f"unknown environment id {args.env_id!r}: pick a registered id such as "
                           "'Hopper-v4' or 'MultiNormEnv-v0' (see gymnasium.registry).")
-    if args.bias_scheme and gym.spec(args.env_id).entry_point != "envs.multinorm:MultiNormEnv":
-        raise ConfigError(f"--bias-scheme only applies to MultiNormEnv-v0, not {args.env_id!r}.")
+    for name in ("bias_scheme", "save_value_curves"):
+        if getattr(args, name) and gym.spec(args.env_id).entry_point != "envs.multinorm:MultiNormEnv":
+            raise ConfigError(f"{flag(name)} only applies to MultiNormEnv-v0, not {args.env_id!r}.")
     if args.capture_video:
         try:
             import moviepy  # noqa: F401
@@ -333,6 +340,17 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False):
     return returns, states, last_h
 
 
+def twin_q_min(qf1, qf2, h, device):
+    """min(Q1, Q2)(s, a, h) as a function of numpy states and actions, without gradients (what the value
+    curve reads); ``h``: one hypothesis given to every row, or None."""
+    def q(s, a):
+        with torch.no_grad():
+            s, a = (torch.as_tensor(x, dtype=torch.float32, device=device) for x in (s, a))
+            hs = None if h is None else h.to(device).reshape(1, -1).expand(len(s), -1)
+            return torch.min(qf1(s, a, hs), qf2(s, a, hs)).cpu().numpy()
+    return q
+
+
 def build_agent(args, envs, device):
     obs_dim = envs.single_observation_space.shape[0]
     action_space = envs.single_action_space
@@ -431,7 +449,7 @@ def main(args: Args):
 
     rb = ReplayBuffer(args.buffer_size, obs_dim, envs.single_action_space.shape[0], device)
     b_mini = mini_batch_size(args)
-    eval_rows, eval_states, last_eval_h = [], {}, None
+    eval_rows, eval_states, value_curves, last_eval_h = [], {}, {}, None
     start_step = 0
 
     if resume is not None:
@@ -446,6 +464,7 @@ def main(args: Args):
         envs = restore_envs(resume["envs"], model)
         obs = resume["obs"]
         eval_rows, eval_states, last_eval_h = resume["eval_rows"], resume["eval_states"], resume["last_eval_h"]
+        value_curves = resume.get("value_curves", {})
         start_step = resume["step"]
         set_rng_state(resume["rng"], device)
     else:
@@ -585,6 +604,9 @@ def main(args: Args):
                 eval_states[step] = states
                 write_npz(os.path.join(run_dir, "eval_states.npz"),
                           {f"step{k}_episode{i}": v for k, eps in eval_states.items() for i, v in enumerate(eps)})
+            if args.save_value_curves:  # reads the critics only: no random numbers, nothing else changes
+                value_curves[step] = value_curve(twin_q_min(qf1, qf2, last_eval_h, device))
+                write_value_curves(os.path.join(run_dir, "value_curves.npz"), VALUE_GRID, value_curves)
             progress.write(f"step={step} eval_return={np.mean(returns):.2f} +- {np.std(returns):.2f}")
 
         if args.checkpoint_frequency and (global_step + 1) % args.checkpoint_frequency == 0:
@@ -594,7 +616,8 @@ def main(args: Args):
             ckpt.update(step=global_step + 1, q_optimizer=q_optimizer.state_dict(),
                         actor_optimizer=actor_optimizer.state_dict(), replay_buffer=rb.state_dict(),
                         envs=snapshot_envs(envs), obs=obs,
-                        eval_rows=eval_rows, eval_states=eval_states, rng=rng_state(device))
+                        eval_rows=eval_rows, eval_states=eval_states, value_curves=value_curves,
+                        rng=rng_state(device))
             save_atomically(ckpt, os.path.join(run_dir, "checkpoint.pt"))
     progress.close()
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -29,6 +30,30 @@ def multinorm_reward(next_state: np.ndarray | float, width: float = 20.0) -> np.
         z = (s - PEAK_SPACING * k) / width
         reward += c / (20.0 * math.sqrt(2.0 * math.pi)) * np.exp(-0.5 * z * z)
     return reward
+
+
+VALUE_GRID = np.linspace(STATE_LOW, STATE_HIGH, 601)
+
+
+def value_curve(q: Callable[[np.ndarray, np.ndarray], np.ndarray], grid: np.ndarray = VALUE_GRID):
+    """The paper's value monitoring (Fig. 3 and 6): for each s' of ``grid``, the mean of Q(s' - 1, +1)
+    and Q(s' + 1, -1), the two unit steps that land on s', then min-max normalised to [0, 1].
+
+    ``q(states, actions)`` takes two (N, 1) float32 arrays and returns N values (for twin critics,
+    min(Q1, Q2)). Returns (raw values, normalised values), float64.
+
+    Example:
+        >>> raw, normalised = value_curve(lambda s, a: -np.abs(s + a - 480.0).reshape(-1))
+        >>> float(VALUE_GRID[normalised.argmax()]), float(normalised.min())
+        (480.0, 0.0)
+    """
+    s = np.asarray(grid, dtype=np.float32).reshape(-1, 1)
+    ones = np.ones_like(s)
+    left = np.asarray(q(s - 1, ones), dtype=np.float64).reshape(-1)
+    right = np.asarray(q(s + 1, -ones), dtype=np.float64).reshape(-1)
+    values = (left + right) / 2
+    span = values.max() - values.min()
+    return values, (values - values.min()) / span if span > 0 else np.zeros_like(values)
 
 
 def _check_range(init_range: Any, where: str) -> tuple[float, float]:

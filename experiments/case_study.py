@@ -31,39 +31,23 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments.common import ROOT, load_script, run_all, run_dir_inside  # noqa: E402
+from envs import VALUE_GRID, value_curve  # noqa: E402
+from experiments.common import ROOT, is_done, load_script, run_all, run_dir_inside  # noqa: E402
 
 AGENTS = {"td3": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"]}
 SCHEMES = {"non-bias": [], "bias": ["--bias-scheme"]}
 CASE_STUDY_FLAGS = ["--env-id", "MultiNormEnv-v0", "--batch-size", "512", "--mini-batch-size", "128",
                     "--hypothesis-hidden-dim", "64", "--eval-episodes", "10", "--save-eval-states",
-                    "--save-model", "--torch-threads", "1", "--no-progress"]
+                    "--save-value-curves", "--save-model", "--torch-threads", "1", "--no-progress"]
 AUTHORS_CONFIG = ["--hidden-dim", "64", "--truncation-as-terminal"]
 CLEANRL_WIDTH = ["--hidden-dim", "256"]
 DEFAULT_RESULTS = ROOT / "experiments" / "results" / "case_study"
-STATE_GRID = np.linspace(0.0, 600.0, 601)
-
-
-def critic_value_curve(qf1, qf2, grid, h=None):
-    """SPEC.md's value monitoring: for each s' of ``grid``, the mean of min(Q1, Q2)(s' - 1, +1) and
-    min(Q1, Q2)(s' + 1, -1) (both steps land on s'), then min-max normalised to [0, 1].
-
-    ``h`` is the hypothesis given to an ALH critic for every point (None for plain TD3).
-    Returns (raw values, normalised values)."""
-    s = torch.as_tensor(np.asarray(grid), dtype=torch.float32).reshape(-1, 1)
-    ones = torch.ones_like(s)
-    hs = None if h is None else torch.as_tensor(h, dtype=torch.float32).reshape(1, -1).expand(len(s), -1)
-    with torch.no_grad():
-        left = torch.min(qf1(s - 1, ones, hs), qf2(s - 1, ones, hs))
-        right = torch.min(qf1(s + 1, -ones, hs), qf2(s + 1, -ones, hs))
-    values = ((left + right) / 2).reshape(-1).numpy().astype(np.float64)
-    span = values.max() - values.min()
-    return values, (values - values.min()) / span if span > 0 else np.zeros_like(values)
 
 
 def record_value_curve(folder: Path) -> None:
-    """After a run: the critic's value curve over STATE_GRID, with the h' left at the end of the
-    last evaluation episode for an ALH critic (as the authors did); kept as value_curve.npz."""
+    """After a run: the critic's value curve over VALUE_GRID at the end of training, with the h' left at
+    the end of the last evaluation episode for an ALH critic (as the authors did), as value_curve.npz;
+    the run's eval.csv, eval_states.npz and (runs with --save-value-curves) value_curves.npz beside it."""
     td3 = load_script("td3_alh")
     run = run_dir_inside(folder)
     (model_file,) = run.glob("*.cleanrl_model")
@@ -74,10 +58,25 @@ def record_value_curve(folder: Path) -> None:
     qf1.load_state_dict(saved["qf1"])
     qf2.load_state_dict(saved["qf2"])
     h = saved["last_eval_h"] if h_dim else None
-    raw, normalised = critic_value_curve(qf1, qf2, STATE_GRID, h)
-    np.savez(folder / "value_curve.npz", grid=STATE_GRID, raw=raw, normalised=normalised)
-    for name in ("eval.csv", "eval_states.npz"):
-        shutil.copy(run / name, folder / name)
+    raw, normalised = value_curve(td3.twin_q_min(qf1, qf2, h, "cpu"), VALUE_GRID)
+    np.savez(folder / "value_curve.npz", grid=VALUE_GRID, raw=raw, normalised=normalised)
+    for name in ("eval.csv", "eval_states.npz", "value_curves.npz"):
+        if (run / name).is_file():
+            shutil.copy(run / name, folder / name)
+
+
+def reuse_finished(todo, sources: list[Path]) -> int:
+    """Copy into the grid every run that a folder of ``sources`` finished with the same config (output
+    files and all, without its runs/ folder of checkpoints), instead of running it again. Returns how many."""
+    copied = 0
+    for folder, _, config in todo:
+        for source in sources:
+            if not is_done(folder, config) and is_done(source / folder.name, config):
+                if folder.exists():
+                    shutil.rmtree(folder)
+                shutil.copytree(source / folder.name, folder, ignore=shutil.ignore_patterns("runs", "log.txt"))
+                copied += 1
+    return copied
 
 
 def jobs(agents, schemes, seeds, total_timesteps, learning_starts, eval_frequency, results: Path,
@@ -112,6 +111,8 @@ def main(argv=None):
     parser.add_argument("--schemes", nargs="+", default=list(SCHEMES), choices=list(SCHEMES))
     parser.add_argument("--jobs", type=int, default=os.cpu_count(), help="runs in parallel (default: cores)")
     parser.add_argument("--results", type=Path, default=DEFAULT_RESULTS)
+    parser.add_argument("--reuse-from", type=Path, nargs="+", default=[],
+                        help="results folders whose finished runs of the same config are copied rather than rerun")
     opts = parser.parse_args(argv)
     if opts.paper:
         opts.seeds, opts.total_timesteps, opts.learning_starts, opts.eval_frequency = 10, 2_000_000, 25_000, 5000
@@ -123,6 +124,9 @@ def main(argv=None):
     torch.set_num_threads(1)
     todo = jobs(opts.agents, opts.schemes, range(1, opts.seeds + 1), opts.total_timesteps, opts.learning_starts,
                 opts.eval_frequency, opts.results, opts.cleanrl_width, opts.checkpoint_frequency)
+    if opts.reuse_from:
+        print(f"{reuse_finished(todo, opts.reuse_from)} finished runs copied from "
+              + ", ".join(map(str, opts.reuse_from)), flush=True)
     failed = run_all(todo, opts.jobs, finish=record_value_curve)
     if failed:
         raise SystemExit(f"case_study.py: error: {len(failed)} runs failed: " + ", ".join(f.name for f in failed))

@@ -34,14 +34,23 @@ def run_dir_inside(folder: Path) -> Path:
     return runs[0]
 
 
+# Flags that only add output files (the numbers of a run are the same with or without them), so a run
+# finished before a grid added one still counts as that grid's run.
+OUTPUT_ONLY_FLAGS = ("--save-value-curves",)
+
+
+def run_identity(config: dict) -> dict:
+    """A run's config without what does not change its numbers: the last invocation's timing, and the
+    output-only flags of its argv."""
+    identity = {k: v for k, v in config.items() if k not in ("wall_s", "resumed")}
+    if "argv" in identity:
+        identity["argv"] = [a for a in identity["argv"] if a not in OUTPUT_ONLY_FLAGS]
+    return identity
+
+
 def is_done(folder: Path, config: dict) -> bool:
     marker = folder / DONE
-    if not marker.is_file():
-        return False
-    saved = json.loads(marker.read_text())
-    for timing in ("wall_s", "resumed"):  # about the last invocation, not part of the run's identity
-        saved.pop(timing, None)
-    return saved == config
+    return marker.is_file() and run_identity(json.loads(marker.read_text())) == run_identity(config)
 
 
 def mark_done(folder: Path, config: dict, wall_s: float | None = None, resumed: bool = False) -> None:

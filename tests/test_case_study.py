@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from experiments import case_study, plot_case_study
+from envs import value_curve
+from experiments import case_study, common, plot_case_study
 
 FILES_WRITTEN = ["eval_returns.png", "results.md", "state_distribution_bias.png", "state_distribution_non-bias.png",
                  "value_curves.png"]
@@ -19,19 +20,19 @@ class KnownCritic(torch.nn.Module):
         return self.fn(s, a, h)
 
 
-def test_value_curve_averages_both_ways_into_each_state_and_takes_the_min_critic():
+def test_value_curve_averages_both_ways_into_each_state_and_takes_the_min_critic(td3):
     grid = np.linspace(0, 600, 7)
     q1 = KnownCritic(lambda s, a, h: s + 2 * a)        # (s'-1) + 2 = s'+1 and (s'+1) - 2 = s'-1: mean s'
     q2 = KnownCritic(lambda s, a, h: s + 2 * a + 5.0)  # always larger: the min picks q1
-    raw, normalised = case_study.critic_value_curve(q1, q2, grid)
+    raw, normalised = value_curve(td3.twin_q_min(q1, q2, None, "cpu"), grid)
     np.testing.assert_allclose(raw, grid, atol=1e-4)
     np.testing.assert_allclose(normalised, grid / 600, atol=1e-6)
 
 
-def test_value_curve_uses_the_given_hypothesis_and_min_max_normalises():
+def test_value_curve_uses_the_given_hypothesis_and_min_max_normalises(td3):
     grid = np.array([0.0, 100.0, 300.0])
     q = KnownCritic(lambda s, a, h: (s + a) ** 2 * h.sum(dim=1, keepdim=True))
-    raw, normalised = case_study.critic_value_curve(q, q, grid, h=np.full(4, 0.5))
+    raw, normalised = value_curve(td3.twin_q_min(q, q, torch.full((4,), 0.5), "cpu"), grid)
     np.testing.assert_allclose(raw, 2 * grid**2, rtol=1e-5)  # h sums to 2
     np.testing.assert_allclose(normalised, [0.0, 1 / 9, 1.0], atol=1e-6)
 
@@ -45,10 +46,13 @@ def test_tiny_case_study_records_and_plots_every_file(tmp_path):
     assert folders == ["alh-a__bias__seed1", "alh-a__non-bias__seed1", "td3__bias__seed1", "td3__non-bias__seed1"]
     for name in folders:
         folder = results / name
-        for f in ["eval.csv", "eval_states.npz", "value_curve.npz", "done.json"]:
+        for f in ["eval.csv", "eval_states.npz", "value_curve.npz", "value_curves.npz", "done.json"]:
             assert (folder / f).is_file(), (name, f)
-        with np.load(folder / "value_curve.npz") as v:
+        with np.load(folder / "value_curve.npz") as v, np.load(folder / "value_curves.npz") as every:
             assert v["grid"].shape == (601,) and v["normalised"].min() == 0 and v["normalised"].max() == 1
+            # the curve of the last evaluation is the end-of-training curve of the saved model
+            assert every["steps"].tolist() == [300, 600] and every["raw"].shape == (2, 601)
+            np.testing.assert_allclose(every["raw"][-1], v["raw"], rtol=1e-6)
         states = np.load(folder / "eval_states.npz")
         assert sorted({k.split("_")[0] for k in states.files}) == ["step300", "step600"]
         assert len(states.files) == 20  # 10 episodes at each of 2 evaluations
@@ -64,6 +68,25 @@ def test_tiny_case_study_records_and_plots_every_file(tmp_path):
     table = (out / "results.md").read_text()
     assert table.count("| non-bias | TD3 |") == 4 and table.count("| bias | ALH-a |") == 4  # one row in each table
     assert "return @ 600" in table and "near 480 @ 300" in table
+
+
+def test_reuse_copies_only_runs_finished_with_the_same_config_and_ignores_output_only_flags(tmp_path):
+    old_argv = ["--seed", "1", "--total-timesteps", "600"]
+    new_jobs = case_study.jobs(["td3", "alh-a"], ["non-bias"], [1], 600, 512, 300, tmp_path / "new")
+    source = tmp_path / "old"
+    for folder, _, config in new_jobs:
+        # as a grid from before --save-value-curves wrote it: the same run without the output-only flag
+        old_config = {**config, "argv": [a for a in config["argv"] if a != "--save-value-curves"]}
+        (source / folder.name / "runs").mkdir(parents=True)
+        (source / folder.name / "eval.csv").write_text("step,mean\n")
+        common.mark_done(source / folder.name, old_config, wall_s=12.0)
+    other = {**new_jobs[1][2], "argv": old_argv}  # same folder name, another run: not reused
+    common.mark_done(source / new_jobs[1][0].name, other)
+    assert case_study.reuse_finished(new_jobs, [source]) == 1
+    reused = new_jobs[0][0]
+    assert common.is_done(reused, new_jobs[0][2]) and (reused / "eval.csv").is_file()
+    assert not (reused / "runs").exists()  # checkpoints stay behind
+    assert not new_jobs[1][0].exists()
 
 
 def test_fraction_near_maximum_counts_both_edges_of_the_band():

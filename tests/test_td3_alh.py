@@ -94,6 +94,24 @@ def test_resume_gives_identical_evaluations(td3, tmp_path, env_id, extra):
     assert len(read_eval_csv(half).splitlines()) == 5
 
 
+def test_value_curves_at_every_evaluation_change_nothing_else_and_survive_a_resume(td3, tmp_path):
+    common = dict(adaptive=True, total_timesteps=400, eval_frequency=100, learning_starts=150, save_model=False)
+    td3.main(tiny_args(td3, tmp_path / "without", **common))
+    td3.main(tiny_args(td3, tmp_path / "full", save_value_curves=True, **common))
+    full = run_dir_of(tmp_path / "full")
+    assert read_eval_csv(full) == read_eval_csv(run_dir_of(tmp_path / "without"))
+    with np.load(full / "value_curves.npz") as v:
+        assert v["steps"].tolist() == [100, 200, 300, 400] and v["raw"].shape == v["normalised"].shape == (4, 601)
+        assert np.allclose(v["normalised"].min(axis=1), 0) and np.allclose(v["normalised"].max(axis=1), 1)
+        curves = v["raw"]
+    half_args = dict(save_value_curves=True, **{**common, "total_timesteps": 250, "checkpoint_frequency": 250})
+    td3.main(tiny_args(td3, tmp_path / "half", **half_args))
+    half = run_dir_of(tmp_path / "half")
+    td3.main(tiny_args(td3, tmp_path / "half", save_value_curves=True, **common, resume=str(half / "checkpoint.pt")))
+    with np.load(half / "value_curves.npz") as v:
+        np.testing.assert_array_equal(v["raw"], curves)
+
+
 def test_checkpoint_holds_only_the_filled_part_of_the_replay_buffer(td3, tmp_path):
     td3.main(tiny_args(td3, tmp_path, buffer_size=1_000_000, total_timesteps=150, checkpoint_frequency=150,
                        save_model=False))
@@ -160,6 +178,7 @@ def cli(*flags):
     (["--env-id", "NoSuchEnv-v9"], "unknown environment id 'NoSuchEnv-v9'"),
     (["--env-id", "CartPole-v1"], "CartPole-v1 has a Discrete action space"),
     (["--env-id", "Hopper-v4", "--bias-scheme"], "--bias-scheme only applies to MultiNormEnv-v0"),
+    (["--env-id", "Hopper-v4", "--save-value-curves"], "--save-value-curves only applies to MultiNormEnv-v0"),
     (["--resume", "/nonexistent/checkpoint.pt"], "checkpoint '/nonexistent/checkpoint.pt' does not exist"),
 ])
 def test_bad_flags_end_with_one_clear_sentence(flags, message):
