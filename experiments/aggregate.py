@@ -47,6 +47,7 @@ import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from experiments.authors_runs import SOURCE, mujoco_runs, offline_runs, task  # noqa: E402
 from experiments.sweep import (  # noqa: E402  (one list of offline methods and datasets, the sweep's)
     D4RL_QUALITIES,
     OFFLINE_ABLATIONS,
@@ -58,9 +59,11 @@ from experiments.sweep import (  # noqa: E402  (one list of offline methods and 
 FOLDER = re.compile(r"^(?P<env>[^_]+(?:_[^_]+)*?)__(?P<variant>[\w-]+)__seed(?P<seed>\d+)$")
 ABLATIONS = ("no-detach", "no-localization", "no-adaptation")
 BOOTSTRAP_RESAMPLES = 2000
+AGENTS = ("td3", "ddpg", "sac")
 SCORE, RETURN = "score_mean", "mean"  # eval.csv columns: D4RL-normalised score (offline only), raw return
 LABELS = {"alh-bc": "ALH+BC", "alh": "ALH", "td3-bc": "TD3+BC", "bc": "BC",
-          **{f"alh-bc-{a}": f"ALH+BC, {a.replace('-', ' ')}" for a in ABLATIONS}}
+          **{f"alh-bc-{a}": f"ALH+BC, {a.replace('-', ' ')}" for a in ABLATIONS},
+          **{f"alh-{a}": f"ALH, {a.replace('-', ' ')}" for a in ABLATIONS}}
 # The paper's Table 3, "Avg All" row (15 D4RL -v2 datasets, 1M steps): a published reference point, not ours.
 PAPER_TABLE3_AVERAGES = {"alh-bc": 74.6, "alh": 25.8, "td3-bc": 76.8, "bc": 64.1}
 
@@ -121,12 +124,15 @@ def best_point(seeds) -> tuple[float, float]:
 
 
 def table1(runs) -> dict:
-    """{env: {variant: (best of the seed mean, std across seeds there, normalised score)}}."""
+    """{env: {variant: (best of the seed mean, std across seeds there, normalised score)}}.
+
+    A task where every variant ties (InvertedPendulum: all at 1000) has no range to normalise by; it scores 0
+    for everyone, as in the paper's Table 1, whose averages the authors' runs give only so."""
     out = {}
     for env, variants in runs.items():
         best = {variant: best_point(seeds) for variant, seeds in variants.items()}
         lo, hi = min(b for b, _ in best.values()), max(b for b, _ in best.values())
-        out[env] = {v: (b, sd, 100.0 * (b - lo) / (hi - lo) if hi > lo else 100.0) for v, (b, sd) in best.items()}
+        out[env] = {v: (b, sd, 100.0 * (b - lo) / (hi - lo) if hi > lo else 0.0) for v, (b, sd) in best.items()}
     return out
 
 
@@ -191,11 +197,21 @@ def improvement_with_ci(x_per_env: dict, y_per_env: dict) -> tuple[float, float,
     return statistic(*samples), *bootstrap_ci(samples, statistic)
 
 
+def mean_curve(groups: list) -> np.ndarray:
+    """The seed-averaged curve of each group of seeds, averaged over the groups (datasets) on their common
+    steps; a single group gives its seed-averaged curve."""
+    common = sorted(set.intersection(*[set(s.tolist()) for seeds in groups for s, _ in seeds.values()]))
+    return np.mean([curve_matrix({k: (s, r[np.isin(s, common)]) for k, (s, r) in seeds.items()})[1].mean(axis=0)
+                    for seeds in groups], axis=0)
+
+
 def percent_of_full(full, ablated, aggregate: str) -> float:
     """The paper's ablation aggregates: the ablation's best point ("Max") or mean over the curve ("Average") of
-    its seed-averaged curve, in percent of the full method's."""
+    its seed-averaged curve, in percent of the full method's. ``full`` and ``ablated`` are the seeds of one
+    task, or lists of them (one per dataset), whose curves are then averaged over the datasets first, as the
+    paper's Table 4 does (its Average row comes out of the authors' runs only so)."""
     pick = np.max if aggregate == "Max" else np.mean
-    f_mean, a_mean = (curve_matrix(seeds)[1].mean(axis=0) for seeds in (full, ablated))
+    f_mean, a_mean = (mean_curve(x if isinstance(x, list) else [x]) for x in (full, ablated))
     return float(100.0 * pick(a_mean) / pick(f_mean))
 
 
@@ -215,13 +231,28 @@ def table2(runs, env: str, agent: str) -> list[tuple[str, str, dict[str, float]]
     return rows
 
 
+def authors_task(env: str, authors: dict | None) -> str | None:
+    """The env id of the authors' runs on the same task as our ``env`` (HalfCheetah-v4 -> HalfCheetah-v3)."""
+    return next((e for e in (authors or {}) if task(e) == task(env)), None)
+
+
+def mean_interval(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per column of (seeds, steps): the mean and its 95% t-interval over the seeds."""
+    mean = matrix.mean(axis=0)
+    half = stats.t.ppf(0.975, len(matrix) - 1) * matrix.std(axis=0, ddof=1) / math.sqrt(len(matrix))
+    return mean, mean - half, mean + half
+
+
 def plot_curves(runs, variants: list[str], path: Path, title: str, xlabel: str = "training step",
-                ylabel: str = "evaluation return") -> None:
+                ylabel: str = "evaluation return", authors: dict | None = None) -> None:
+    """One panel per task: each variant's seed mean and half a std (the paper's band); with ``authors``, their
+    mean and its 95% interval over their seeds on the same task, dashed, up to our last step."""
     envs = [e for e in runs if any(v in runs[e] for v in variants)]
     cols = min(4, len(envs))
     rows = -(-len(envs) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.3 * rows), squeeze=False)
     for ax, env in zip(axes.flat, envs, strict=False):  # the grid may have spare axes
+        theirs, last = authors_task(env, authors), 0
         for i, variant in enumerate(variants):
             if variant in runs[env]:
                 steps, matrix = curve_matrix(runs[env][variant])
@@ -229,13 +260,25 @@ def plot_curves(runs, variants: list[str], path: Path, title: str, xlabel: str =
                 color = f"C{i % 10}"  # one colour per variant in every panel, also where another is missing
                 ax.plot(steps, mean, color=color, label=f"{variant} ({len(matrix)})")
                 ax.fill_between(steps, mean - std / 2, mean + std / 2, color=color, alpha=0.2)
+                last = max(last, steps[-1])
+        for i, variant in enumerate(variants):
+            if theirs and variant in authors[theirs]:
+                steps, matrix = curve_matrix(authors[theirs][variant])
+                keep = steps <= last
+                mean, low, high = (x[keep] for x in mean_interval(matrix))
+                ax.plot(steps[keep], mean, color=f"C{i % 10}", linestyle="--", linewidth=1,
+                        label=f"{variant}, authors {theirs} ({len(matrix)})")
+                ax.fill_between(steps[keep], low, high, color=f"C{i % 10}", alpha=0.08, hatch="//", linewidth=0)
         ax.set_title(env)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.legend(fontsize=7)
     for ax in list(axes.flat)[len(envs):]:
         ax.axis("off")
-    fig.suptitle(f"{title} (band: half a std over seeds; legend: number of seeds)")
+    band = "half a std over seeds; legend: number of seeds"
+    if authors:
+        band += f"; dashed: the authors' runs ({SOURCE}), mean and 95% interval"
+    fig.suptitle(f"{title} (band: {band})", fontsize=9 if authors else None)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -274,38 +317,57 @@ def improvement_lines(scores, pairs: list[tuple[str, str]], heading: str, label=
     return lines
 
 
-def report(runs, out: Path) -> str:
-    t1 = table1(runs)
-    variants = sorted({v for per in runs.values() for v in per})
-    lines = ["## Table 1: best seed-averaged evaluation return", "",
-             "| task | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
+def table1_lines(runs, variants: list[str], heading: str, label=str) -> list[str]:
+    """Table 1 over ``variants`` (the normalisation is across them) in markdown, with its normalised average."""
+    t1 = table1({env: {v: per[v] for v in variants if v in per} for env, per in runs.items()})
+    lines = [f"## {heading}", "", "| task | " + " | ".join(map(label, variants)) + " |",
+             "|---|" + "---|" * len(variants)]
     for env, per in t1.items():
         cells = [f"{per[v][0]:.2f} ± {per[v][1]:.2f}" if v in per else "-" for v in variants]
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
-    complete = [v for v in variants if all(v in per for per in t1.values())]
-    averages = {v: np.mean([t1[env][v][2] for env in t1]) for v in complete}
+    averages = {v: np.mean([t1[env][v][2] for env in t1]) for v in variants if all(v in per for per in t1.values())}
     lines.append("| Avg (normalised) | " + " | ".join(f"{averages[v]:.2f}" if v in averages else "-"
                                                        for v in variants) + " |")
+    return lines
+
+
+def table2_lines(runs, env: str, agent: str) -> list[str]:
+    """Table 2 of one task and agent in markdown; nothing when the grid has no ablation of it."""
+    rows = table2(runs, env, agent)
+    if not any(setting != "our" for _, setting, _ in rows):
+        return []
+    lines = ["", f"## Table 2: ablations of {agent} on {env} (percent of the full method)", "",
+             "| aggregate | setting | ALH-g | ALH-a |", "|---|---|---|---|"]
+    for aggregate, setting, cells in rows:
+        lines.append(f"| {aggregate} | {setting} | " + " | ".join(
+            f"{cells[k]:.2f}%" if k in cells else "-" for k in ("ALH-G", "ALH-A")) + " |")
+    return lines
+
+
+def report(runs, out: Path, authors: dict | None = None) -> str:
+    """Tables 1 and 2, the final-score statistics and the curves of an online grid; ``authors`` (their runs,
+    authors_runs.mujoco_runs()) adds their numbers at our steps and their curves beside ours."""
+    variants = sorted({v for per in runs.values() for v in per})
+    lines = table1_lines(runs, variants, "Table 1: best seed-averaged evaluation return")
     scores = final_scores(runs)
     lines += iqm_lines(scores, variants, "Final normalised scores: IQM with 95% stratified bootstrap CI")
-    pairs = [(f"{a}-{m}", f"{a}-plain") for a in ("td3", "ddpg") for m in ("alh-g", "alh-a")
+    pairs = [(f"{a}-{m}", f"{a}-plain") for a in AGENTS for m in ("alh-g", "alh-a")
              if f"{a}-{m}" in scores and f"{a}-plain" in scores]
     lines += improvement_lines(scores, pairs, "Probability of improvement over the plain agent (final scores)")
     for env in runs:
-        for agent in ("td3", "ddpg"):
-            rows = table2(runs, env, agent)
-            if any(setting != "our" for _, setting, _ in rows):
-                lines += ["", f"## Table 2: ablations of {agent} on {env} (percent of the full method)", "",
-                          "| aggregate | setting | ALH-g | ALH-a |", "|---|---|---|---|"]
-                for aggregate, setting, cells in rows:
-                    lines.append(f"| {aggregate} | {setting} | " + " | ".join(
-                        f"{cells[k]:.2f}%" if k in cells else "-" for k in ("ALH-G", "ALH-A")) + " |")
+        for agent in AGENTS:
+            ablation_lines = table2_lines(runs, env, agent)
+            if ablation_lines:
+                lines += ablation_lines
                 plot_curves({env: runs[env]}, [v for v in runs[env] if v.startswith(f"{agent}-alh")],
                             out / f"ablations_{agent}_{env}.png", f"{agent} ablations on {env}")
-    for agent in ("td3", "ddpg"):
+    for agent in AGENTS:
         main_variants = [f"{agent}-{m}" for m in ("plain", "alh-g", "alh-a") if f"{agent}-{m}" in variants]
         if main_variants:
-            plot_curves(runs, main_variants, out / f"curves_{agent}.png", f"{agent.upper()}: plain, ALH-g and ALH-a")
+            plot_curves(runs, main_variants, out / f"curves_{agent}.png", f"{agent.upper()}: plain, ALH-g and ALH-a",
+                        authors=authors)
+    if authors:
+        lines += authors_comparison_lines(runs, authors)
     return "\n".join(lines) + "\n"
 
 
@@ -338,24 +400,33 @@ def table3_averages(t3, methods: list[str]) -> list[tuple[str, dict[str, float]]
                      if all(m in t3[d] for d in datasets)}) for label, datasets in groups.items()]
 
 
-def table4(runs) -> dict[str, dict[tuple[str, str], float]]:
-    """{dataset or "average": {(aggregate, setting): percent of the full ALH+BC}} over the datasets that have
-    ALH+BC and an ablation; "average" is the mean of the per-dataset percentages."""
+ALL_DATASETS = "all datasets"
+
+
+def table4(runs, base: str = "alh-bc") -> dict[str, dict[tuple[str, str], float]]:
+    """{dataset, then ALL_DATASETS: {(aggregate, setting): percent of the full ``base`` (alh-bc or alh)}} over
+    the datasets that have ``base`` and an ablation of it. ALL_DATASETS is the paper's Table 4: the curves
+    averaged over the datasets that ran the setting, then Max and Average of that curve in percent."""
     out: dict = {}
     for dataset, per in runs.items():
-        settings = {"our": "alh-bc", **{s: f"alh-bc-{s}" for s in ABLATIONS if f"alh-bc-{s}" in per}}
-        if "alh-bc" in per and len(settings) > 1:
-            out[dataset] = {(aggregate, setting): percent_of_full(per["alh-bc"], per[method], aggregate)
+        settings = {"our": base, **{s: f"{base}-{s}" for s in ABLATIONS if f"{base}-{s}" in per}}
+        if base in per and len(settings) > 1:
+            out[dataset] = {(aggregate, setting): percent_of_full(per[base], per[method], aggregate)
                             for aggregate in ("Max", "Average") for setting, method in settings.items()}
     if out:
         keys = [(a, s) for a in ("Max", "Average") for s in ("our", *ABLATIONS)
                 if any((a, s) in cells for cells in out.values())]
-        out["average"] = {k: float(np.mean([cells[k] for cells in out.values() if k in cells])) for k in keys}
+        out[ALL_DATASETS] = {}
+        for aggregate, setting in keys:
+            method = base if setting == "our" else f"{base}-{setting}"
+            datasets = [d for d in list(out) if d != ALL_DATASETS and (aggregate, setting) in out[d]]
+            out[ALL_DATASETS][(aggregate, setting)] = percent_of_full(
+                [runs[d][base] for d in datasets], [runs[d][method] for d in datasets], aggregate)
     return out
 
 
-def table3_lines(runs, what: str, scored: bool) -> list[str]:
-    """Table 3 in markdown, with the paper's published averages as a labelled reference row."""
+def table3_lines(runs, what: str, scored: bool, paper_row: bool = True) -> list[str]:
+    """Table 3 in markdown, with the paper's published averages as a labelled reference row (``paper_row``)."""
     t3 = table3(runs)
     methods = [m for m in OFFLINE_MAIN_METHODS if any(m in per for per in t3.values())]
     if not methods:
@@ -369,6 +440,9 @@ def table3_lines(runs, what: str, scored: bool) -> list[str]:
         lines.append(f"| {label} | " + " | ".join(f"{averages[m]:.2f}" if m in averages else "-" for m in methods)
                      + " |")
     paper = ", ".join(f"{LABELS[m]} {v}" for m, v in PAPER_TABLE3_AVERAGES.items())
+    if not paper_row:
+        return [*lines, "", "± is the std across seeds at the best point of the seed-averaged curve; 'Avg' rows "
+                            "average the best scores."]
     if scored:
         lines.append("| *the paper's Avg All (published; D4RL -v2, 15 datasets, 1M steps): not ours* | "
                      + " | ".join(f"*{PAPER_TABLE3_AVERAGES[m]}*" for m in methods) + " |")
@@ -381,25 +455,27 @@ def table3_lines(runs, what: str, scored: bool) -> list[str]:
 
 
 def table4_lines(runs, what: str) -> list[str]:
-    """Table 4 in markdown: one column per dataset with ablations, then their average."""
-    t4 = table4(runs)
-    if not t4:
-        return []
-    columns = list(t4)
-    keys = list(t4["average"])
-    lines = ["", f"## Table 4: ablations of ALH+BC, percent of the full ALH+BC ({what})", "",
-             "| aggregate | setting | " + " | ".join(columns) + " |", "|---|---|" + "---|" * len(columns)]
-    for aggregate, setting in keys:
-        cells = [f"{t4[c][(aggregate, setting)]:.2f}%" if (aggregate, setting) in t4[c] else "-" for c in columns]
-        lines.append(f"| {aggregate} | {setting.replace('-', ' ')} | " + " | ".join(cells) + " |")
-    lines += ["", "Max: best point of the seed-averaged curve; Average: mean over the curve; 'average' is the mean "
-                  "of the per-dataset percentages."]
+    """Table 4 in markdown, for ALH+BC and for ALH: one column per dataset with ablations, then all of them."""
+    lines = []
+    for base in ("alh-bc", "alh"):
+        t4 = table4(runs, base)
+        if not t4:
+            continue
+        columns = list(t4)
+        lines += ["", f"## Table 4: ablations of {LABELS[base]}, percent of the full {LABELS[base]} ({what})", "",
+                  "| aggregate | setting | " + " | ".join(columns) + " |", "|---|---|" + "---|" * len(columns)]
+        for aggregate, setting in t4[ALL_DATASETS]:
+            cells = [f"{t4[c][(aggregate, setting)]:.2f}%" if (aggregate, setting) in t4[c] else "-" for c in columns]
+            lines.append(f"| {aggregate} | {setting.replace('-', ' ')} | " + " | ".join(cells) + " |")
+        lines += ["", f"Max: best point of the seed-averaged curve; Average: mean over the curve; '{ALL_DATASETS}' "
+                      "(the paper's Table 4): the seed-averaged curves averaged over the datasets first."]
     return lines
 
 
-def offline_report(runs, out: Path, scored: bool) -> str:
+def offline_report(runs, out: Path, scored: bool, authors: dict | None = None) -> str:
     """The paper's Appendix C from an offline grid: Tables 3 and 4, final-score IQM and P(X > TD3+BC), and the
-    learning curves of Figures 11 and 12."""
+    learning curves of Figures 11 and 12; ``authors`` (authors_runs.offline_runs()) adds their Table 3 cells
+    and curves beside ours when the grid has normalised scores."""
     runs = as_datasets(runs)
     what = ("D4RL-normalised score" if scored
             else "evaluation return (raw returns: the datasets have no reference scores)")
@@ -420,21 +496,195 @@ def offline_report(runs, out: Path, scored: bool) -> str:
         plot_curves(runs, main_methods, out / "offline_curves.png", "Offline learning curves", "gradient step", ylabel)
     ablated = {d: per for d, per in runs.items() if any(m in per for m in OFFLINE_ABLATIONS)}
     if ablated:
-        plot_curves(ablated, ["alh-bc", *OFFLINE_ABLATIONS], out / "offline_ablations.png",
-                    "Offline ablations of ALH+BC", "gradient step", ylabel)
+        plot_curves(ablated, ["alh-bc", "alh", *OFFLINE_ABLATIONS], out / "offline_ablations.png",
+                    "Offline ablations of ALH+BC and ALH", "gradient step", ylabel)
+    if authors and scored:
+        lines += offline_authors_lines(runs, authors)
+        plot_offline_beside_authors(runs, authors, main_methods, out / "offline_curves_authors.png")
+    return "\n".join(lines) + "\n"
+
+
+def values_at(seeds, step: int) -> np.ndarray:
+    """Each seed's value at one evaluation step (every seed must have it)."""
+    return np.array([r[s == step][0] for s, r in seeds.values()])
+
+
+def difference_cell(x: np.ndarray, y: np.ndarray) -> str:
+    """mean(x) - mean(y) with a 95% percentile-bootstrap interval, each group resampled on its own."""
+    point = float(x.mean() - y.mean())
+    lo, hi = bootstrap_ci((x, y), lambda a, b: float(np.mean(a) - np.mean(b)))
+    return f"{number(point, 1)} {interval(lo, hi, 1)}"
+
+
+def comparison_steps(ours: dict, theirs: dict, fractions=(1 / 3, 2 / 3, 1.0)) -> list[int]:
+    """The evaluation steps, among those every run of ours and of theirs has, nearest to ``fractions`` of the
+    last step every run of ours has."""
+    steps = [set(s.tolist()) for per in (ours, theirs) for seeds in per.values() for s, _ in seeds.values()]
+    ours_last = min(int(s[-1]) for seeds in ours.values() for s, _ in seeds.values())
+    common = sorted(x for x in set.intersection(*steps) if 0 < x <= ours_last)
+    return sorted({min(common, key=lambda c: abs(c - q * ours_last)) for q in fractions}) if common else []
+
+
+def authors_comparison_lines(runs, authors) -> list[str]:
+    """Per task and variant of our grid that the authors ran: our mean ± std beside theirs at fixed steps, and
+    each ALH variant minus the plain agent of the same learner with a bootstrap interval, ours and theirs."""
+    lines = ["", f"## Beside the authors' runs ({SOURCE})", "",
+             "| task | variant | step | ours | authors | ours: minus plain [95% CI] | authors: minus plain [95% CI] |",
+             "|---|---|---|---|---|---|---|"]
+    compared = []
+    for env, per in runs.items():
+        theirs_env = authors_task(env, authors)
+        if theirs_env is None:
+            continue
+        shared = {v: per[v] for v in per if v in authors[theirs_env]}
+        theirs = {v: authors[theirs_env][v] for v in shared}
+        compared.append(f"{env} beside their {theirs_env}")
+        for step in comparison_steps(shared, theirs):
+            for variant in sorted(shared):
+                plain = variant.split("-")[0] + "-plain"
+                cells = []
+                for group in (shared, theirs):
+                    x = values_at(group[variant], step)
+                    cells.append(f"{x.mean():.1f} ± {x.std():.1f} ({len(x)})")
+                for group in (shared, theirs):
+                    cells.append("–" if variant == plain or plain not in group
+                                 else difference_cell(values_at(group[variant], step), values_at(group[plain], step)))
+                lines.append(f"| {env} | {variant} | {step} | " + " | ".join(cells) + " |")
+    if not compared:
+        return []
+    return lines + ["", "Mean ± std over seeds (number of seeds) of the evaluation return at the steps nearest to "
+                        "1/3, 2/3 and all of our budget; 'minus plain': the variant's mean minus the plain agent's of "
+                        "the same learner at that step, with a 95% percentile-bootstrap interval (each group's seeds "
+                        f"resampled on their own, {BOOTSTRAP_RESAMPLES} resamples). Tasks: " + "; ".join(compared)
+                    + ". Theirs are the old gym v3 tasks through mujoco-py, ours Gymnasium's v4: the same task and "
+                      "reward, another simulator binding."]
+
+
+def authors_dataset(dataset: str, authors: dict) -> str | None:
+    """The authors' D4RL dataset of the same environment and quality as our ``dataset`` (ns/env/quality-vN)."""
+    env, name = dataset_env(dataset), dataset.split("/")[-1].rsplit("-v", 1)[0]
+    return next((d for d in authors if dataset_env(d) == env and d.split("/")[-1].rsplit("-v", 1)[0] == name), None)
+
+
+def offline_authors_lines(runs, authors) -> list[str]:
+    """Our Table 3 cells beside the authors' cell on the D4RL dataset of the same environment and quality, their
+    best over 1M steps and their score at our last step."""
+    lines = ["", f"## Table 3 beside the authors' runs ({SOURCE})", "",
+             "**Their datasets are D4RL's -v2, ours are made on this machine** (another behaviour policy, another "
+             "size): a cell of ours and theirs are not the same experiment, only the same kind of dataset.", "",
+             "| our dataset | method | ours: best (our budget) | authors' dataset | authors: best over 1M "
+             "| authors at our last step |", "|---|---|---|---|---|---|"]
+    rows = 0
+    for dataset, per in runs.items():
+        theirs = authors_dataset(dataset, authors)
+        if theirs is None:
+            continue
+        for method in [m for m in OFFLINE_MAIN_METHODS if m in per and m in authors[theirs]]:
+            best, sd = best_point(per[method])
+            last = int(curve_matrix(per[method])[0][-1])
+            their_best, their_sd = best_point(authors[theirs][method])
+            steps, matrix = curve_matrix(authors[theirs][method])
+            at = (f"{matrix[:, steps == last].mean():.2f} ± {matrix[:, steps == last].std():.2f} (step {last})"
+                  if last in steps else "–")
+            lines.append(f"| {dataset} | {LABELS[method]} | {best:.2f} ± {sd:.2f} | {theirs} "
+                         f"| {their_best:.2f} ± {their_sd:.2f} | {at} |")
+            rows += 1
+    return lines + ["", "Best point of the seed-averaged normalised-score curve ± the std across seeds there."] \
+        if rows else []
+
+
+def plot_offline_beside_authors(runs, authors, methods: list[str], path: Path) -> None:
+    """Per dataset of ours with a D4RL counterpart: our curves (solid) and the authors' (dashed) over gradient
+    steps on a log scale, so that our short budget and their 1M steps are both readable."""
+    pairs = [(d, authors_dataset(d, authors)) for d in runs if authors_dataset(d, authors)]
+    if not pairs:
+        return
+    fig, axes = plt.subplots(1, len(pairs), figsize=(4.8 * len(pairs), 3.6), squeeze=False)
+    for ax, (dataset, theirs) in zip(axes[0], pairs, strict=True):
+        for i, method in enumerate(methods):
+            for group, style, who in ((runs[dataset], "-", "ours"), (authors[theirs], "--", "authors")):
+                if method in group:
+                    steps, matrix = curve_matrix(group[method])
+                    keep = steps > 0
+                    ax.plot(steps[keep], matrix.mean(axis=0)[keep], style, color=f"C{i}", linewidth=1,
+                            label=f"{LABELS[method]}, {who} ({len(matrix)})")
+        ax.set_xscale("log")
+        ax.set_title(f"{dataset}\nbeside {theirs}", fontsize=8)
+        ax.set_xlabel("gradient step (log scale)")
+        ax.set_ylabel("normalised score")
+        ax.legend(fontsize=6)
+    fig.suptitle(f"Offline: ours (solid) and the authors' runs (dashed, {SOURCE}); means over seeds; the datasets "
+                 "differ", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+PAPER_TASKS = ["HalfCheetah-v3", "Hopper-v3", "Walker2d-v3", "Ant-v3", "Humanoid-v3", "Reacher-v2",
+               "InvertedDoublePendulum-v2", "InvertedPendulum-v2"]
+PAPER_TABLE1 = ["td3-alh-a", "td3-alh-g", "td3-plain", "mbpo", "ddpg-plain", "ppo"]  # the paper's column order
+TABLE1_LABELS = {"td3-alh-a": "ALH-a", "td3-alh-g": "ALH-g", "td3-plain": "TD3", "mbpo": "MBPO", "ddpg-plain": "DDPG",
+                 "ppo": "PPO", "ddpg-alh-a": "DDPG ALH-a", "ddpg-alh-g": "DDPG ALH-g"}
+# The paper's Table 4 as printed: (aggregate, setting) -> (ALH+BC, ALH) percent; its Max row is not what the
+# authors' files give (see the README), so the authors' report prints it beside the computed one.
+PAPER_TABLE4 = {("Max", "no-detach"): (36.92, 2.56), ("Max", "no-localization"): (99.43, 114.78),
+                ("Max", "no-adaptation"): (101.43, 100.63), ("Average", "no-detach"): (30.98, -5.92),
+                ("Average", "no-localization"): (99.70, 88.31), ("Average", "no-adaptation"): (97.98, 98.62)}
+
+
+def authors_report() -> str:
+    """The paper's Tables 1 to 4 from the authors' published runs alone, with this file's aggregation."""
+    online = mujoco_runs()
+    online = {env: online[env] for env in PAPER_TASKS}
+    offline = as_datasets(offline_runs())
+    lines = [f"# The paper's tables from the authors' published runs ({SOURCE})", "",
+             "Their tasks are gym's v2/v3 (mujoco-py) and D4RL's -v2 datasets; best point of the seed-averaged "
+             "curve up to 1M steps, ± the std across seeds there.", ""]
+    lines += table1_lines(online, PAPER_TABLE1, "Table 1: TD3 with ALH and the baselines (the paper's columns)",
+                          TABLE1_LABELS.get)
+    lines += ["", *table1_lines(online, ["ddpg-alh-a", "ddpg-alh-g", "ddpg-plain"],
+                                "Table 1, DDPG with ALH (in their files, not in the paper; normalised among these "
+                                "three)", TABLE1_LABELS.get)]
+    lines += table2_lines(online, "HalfCheetah-v3", "td3")
+    lines += ["", *table3_lines(offline, "D4RL-normalised score (5 seeds, 1M gradient steps)", True, paper_row=False)]
+    lines += table4_lines(offline, "D4RL-normalised score, the five halfcheetah datasets")
+    t4 = {base: table4(offline, base)[ALL_DATASETS] for base in ("alh-bc", "alh")}
+    lines += ["", "## Table 4: the authors' files against the printed table", "",
+              "| aggregate | setting | ALH+BC, files | ALH+BC, printed | ALH, files | ALH, printed |",
+              "|---|---|---|---|---|---|"]
+    for (aggregate, setting), printed in PAPER_TABLE4.items():
+        lines.append(f"| {aggregate} | {setting.replace('-', ' ')} | {t4['alh-bc'][(aggregate, setting)]:.2f}% "
+                     f"| {printed[0]:.2f}% | {t4['alh'][(aggregate, setting)]:.2f}% | {printed[1]:.2f}% |")
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--results", type=Path, required=True)
+    parser.add_argument("--results", type=Path, help="a results folder of experiments/sweep.py")
     parser.add_argument("--out", type=Path, default=None, help="default: <results>/aggregate")
+    parser.add_argument("--authors", action="store_true",
+                        help="print the paper's Tables 1 to 4 from the authors' published runs alone "
+                             "(experiments/reference/authors); no --results needed")
+    parser.add_argument("--beside-authors", action=argparse.BooleanOptionalAction, default=True,
+                        help="put the authors' runs of the same tasks beside ours in the report of --results")
     opts = parser.parse_args(argv)
+    if opts.authors:
+        text = authors_report()
+        if opts.out:
+            opts.out.mkdir(parents=True, exist_ok=True)
+            (opts.out / "results.md").write_text(text)
+        print(text)
+        return
+    if opts.results is None:
+        parser.error("give --results DIR (a sweep's results folder), or --authors")
     out = opts.out or opts.results / "aggregate"
     out.mkdir(parents=True, exist_ok=True)
     column = value_column(opts.results)
     runs = load(opts.results, column)
-    text = offline_report(runs, out, column == SCORE) if is_offline(runs, column) else report(runs, out)
+    if is_offline(runs, column):
+        text = offline_report(runs, out, column == SCORE, offline_runs() if opts.beside_authors else None)
+    else:
+        text = report(runs, out, mujoco_runs() if opts.beside_authors else None)
     (out / "results.md").write_text(text)
     print(text)
     print(f"written to {out}")

@@ -1,9 +1,11 @@
 """Case study on MultiNormEnv (paper Sec. 2 and 4.2, Figures 3 to 7): TD3, ALH-g and ALH-a under
-the non-bias and the bias scheme, each run one process of td3_alh.py.
+the non-bias and the bias scheme, each run one process of td3_alh.py; on request the same grid on SAC
+(agents sac, sac-alh-g, sac-alh-a: sac_alh.py with --no-hypothesis, the default, --adaptive).
 
     python experiments/case_study.py                  # the default budget: 5 seeds, 50k steps
     python experiments/case_study.py --seeds 10 --total-timesteps 100000 --results DIR
     python experiments/case_study.py --paper          # the paper's budget: 2M steps, 10 seeds
+    python experiments/case_study.py --agents sac sac-alh-g sac-alh-a --schemes non-bias --seeds 10 --results DIR
     python experiments/plot_case_study.py             # figures and tables from the results
 
 The authors' case-study configuration (SPEC.md, their run_experiments_toy.sh and main_toy.py):
@@ -34,7 +36,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from envs import VALUE_GRID, value_curve  # noqa: E402
 from experiments.common import ROOT, is_done, load_script, run_all, run_dir_inside  # noqa: E402
 
-AGENTS = {"td3": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"]}
+AGENTS = {"td3": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"],
+          "sac": ["--no-hypothesis"], "sac-alh-g": [], "sac-alh-a": ["--adaptive"]}
+AGENT_SCRIPTS = {agent: "sac_alh" if agent.startswith("sac") else "td3_alh" for agent in AGENTS}
+DEFAULT_AGENTS = ["td3", "alh-g", "alh-a"]  # the paper's grid
+CRITICS = {"td3_alh": "QNetwork", "sac_alh": "SoftQNetwork"}  # each script's critic class
 SCHEMES = {"non-bias": [], "bias": ["--bias-scheme"]}
 CASE_STUDY_FLAGS = ["--env-id", "MultiNormEnv-v0", "--batch-size", "512", "--mini-batch-size", "128",
                     "--hypothesis-hidden-dim", "64", "--eval-episodes", "10", "--save-eval-states",
@@ -47,18 +53,20 @@ DEFAULT_RESULTS = ROOT / "experiments" / "results" / "case_study"
 def record_value_curve(folder: Path) -> None:
     """After a run: the critic's value curve over VALUE_GRID at the end of training, with the h' left at
     the end of the last evaluation episode for an ALH critic (as the authors did), as value_curve.npz;
-    the run's eval.csv, eval_states.npz and (runs with --save-value-curves) value_curves.npz beside it."""
-    td3 = load_script("td3_alh")
+    the run's eval.csv, eval_states.npz and (runs with --save-value-curves) value_curves.npz beside it.
+    The critics are those of the script that made the run (the model file's "script")."""
     run = run_dir_inside(folder)
     (model_file,) = run.glob("*.cleanrl_model")
     saved = torch.load(model_file, map_location="cpu", weights_only=True)
+    script = load_script(saved["script"])
+    critic = getattr(script, CRITICS[saved["script"]])
     h_dim = saved["args"]["hypothesis_dim"] if saved["args"]["hypothesis"] else 0
     width = saved["args"].get("hidden_dim", 256)  # files from before --hidden-dim were 256 wide
-    qf1, qf2 = td3.QNetwork(1, 1, h_dim, width), td3.QNetwork(1, 1, h_dim, width)
+    qf1, qf2 = critic(1, 1, h_dim, width), critic(1, 1, h_dim, width)
     qf1.load_state_dict(saved["qf1"])
     qf2.load_state_dict(saved["qf2"])
     h = saved["last_eval_h"] if h_dim else None
-    raw, normalised = value_curve(td3.twin_q_min(qf1, qf2, h, "cpu"), VALUE_GRID)
+    raw, normalised = value_curve(script.twin_q_min(qf1, qf2, h, "cpu"), VALUE_GRID)
     np.savez(folder / "value_curve.npz", grid=VALUE_GRID, raw=raw, normalised=normalised)
     for name in ("eval.csv", "eval_states.npz", "value_curves.npz"):
         if (run / name).is_file():
@@ -86,8 +94,9 @@ def jobs(agents, schemes, seeds, total_timesteps, learning_starts, eval_frequenc
     for seed in seeds:
         for scheme in schemes:
             for agent in agents:
-                argv = [str(ROOT / "cleanrl_alh" / "td3_alh.py"), *CASE_STUDY_FLAGS, *config_flags, *AGENTS[agent],
-                        *SCHEMES[scheme], "--seed", str(seed), "--total-timesteps", str(total_timesteps),
+                script = ROOT / "cleanrl_alh" / f"{AGENT_SCRIPTS[agent]}.py"
+                argv = [str(script), *CASE_STUDY_FLAGS, *config_flags, *AGENTS[agent], *SCHEMES[scheme],
+                        "--seed", str(seed), "--total-timesteps", str(total_timesteps),
                         "--learning-starts", str(learning_starts), "--eval-frequency", str(eval_frequency),
                         "--checkpoint-frequency", str(checkpoint_frequency), "--exp-name", f"{agent}__{scheme}"]
                 config = {"agent": agent, "scheme": scheme, "seed": seed, "argv": argv[1:]}
@@ -107,7 +116,8 @@ def main(argv=None):
                         help="steps between the checkpoints an interrupted run resumes from")
     parser.add_argument("--cleanrl-width", action="store_true",
                         help="256-wide actor and critics, bootstrapping through truncation (not the authors' setting)")
-    parser.add_argument("--agents", nargs="+", default=list(AGENTS), choices=list(AGENTS))
+    parser.add_argument("--agents", nargs="+", default=DEFAULT_AGENTS, choices=list(AGENTS),
+                        help="default: TD3, ALH-g and ALH-a (td3_alh.py); sac, sac-alh-g and sac-alh-a run sac_alh.py")
     parser.add_argument("--schemes", nargs="+", default=list(SCHEMES), choices=list(SCHEMES))
     parser.add_argument("--jobs", type=int, default=os.cpu_count(), help="runs in parallel (default: cores)")
     parser.add_argument("--results", type=Path, default=DEFAULT_RESULTS)

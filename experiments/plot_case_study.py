@@ -38,19 +38,34 @@ from PIL import Image  # noqa: E402  (a dependency of matplotlib)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from envs import GLOBAL_MAXIMUM, multinorm_reward  # noqa: E402
+from experiments.authors_runs import CASE_STUDY_STEPS, SOURCE, case_study_runs  # noqa: E402
 from experiments.case_study import AGENTS, DEFAULT_RESULTS, SCHEMES  # noqa: E402
 
-LABELS = {"td3": "TD3", "alh-g": "ALH-g", "alh-a": "ALH-a"}
-COLOURS = {"td3": "tab:orange", "alh-g": "tab:blue", "alh-a": "tab:green"}
-NEAR = 30.0  # "near the global maximum": |s - 480| <= 30
+LABELS = {"td3": "TD3", "alh-g": "ALH-g", "alh-a": "ALH-a", "sac": "SAC", "sac-alh-g": "SAC ALH-g",
+          "sac-alh-a": "SAC ALH-a"}
+COLOURS = {"td3": "tab:orange", "alh-g": "tab:blue", "alh-a": "tab:green", "sac": "tab:red", "sac-alh-g": "tab:purple",
+           "sac-alh-a": "tab:olive"}
+# "Near the global maximum": the band of the authors' state histograms (99 bins over [-10, 610]) whose bin
+# centres lie within 30 of 480, i.e. s in [447.17, 509.80), so that our fractions and those of the authors'
+# published runs mean the same thing.
+AUTHORS_BIN_EDGES = np.linspace(-10.0, 610.0, 100)
+_CENTRES = (AUTHORS_BIN_EDGES[:-1] + AUTHORS_BIN_EDGES[1:]) / 2
+_IN_BAND = np.flatnonzero(np.abs(_CENTRES - GLOBAL_MAXIMUM) <= 30.0)
+NEAR_BAND = (float(AUTHORS_BIN_EDGES[_IN_BAND[0]]), float(AUTHORS_BIN_EDGES[_IN_BAND[-1] + 1]))
 ARRIVAL_FRACTION = 0.5  # an evaluation "is at 480" when at least this fraction of its states is near 480
 Z95 = 1.959964  # two-sided 95% standard normal quantile
 STATE_BINS = np.linspace(0, 600, 61)
 MAX_COLUMNS = 100  # evaluations per state-figure panel; more are pooled (a 2M-step run has 400)
 SUMMARY_FRACTIONS = (0.5, 0.75, 1.0)  # fixed-step table: these fractions of the last common evaluation step
+VALUE_PEAK_STEPS = (50_000, 100_000)  # where the value-peak table compares ours with the authors' runs
 DPI = 100
 FOLDER = re.compile(r"^(?P<agent>[\w-]+)__(?P<scheme>[\w-]+)__seed(?P<seed>\d+)$")
 STEP_FORMAT = FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if abs(x) >= 1e6 else f"{x / 1000:g}k")
+
+
+def base_agent(agent: str) -> str:
+    """The plain learner an ALH agent is compared with: TD3, or SAC for the SAC agents."""
+    return "sac" if agent.startswith("sac") else "td3"
 
 
 def read_eval_csv(path: Path):
@@ -69,40 +84,53 @@ def read_eval_states(path: Path) -> dict[int, np.ndarray]:
     return {step: np.concatenate(parts) for step, parts in sorted(per_step.items())}
 
 
+def read_value_curves(folder: Path, last_step: int) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """(grid, {step: normalised value curve}): every evaluation's curve from value_curves.npz (runs with
+    --save-value-curves), else the end-of-training curve of value_curve.npz at the run's last step."""
+    if (folder / "value_curves.npz").is_file():
+        with np.load(folder / "value_curves.npz") as v:
+            return v["grid"], dict(zip(v["steps"].tolist(), v["normalised"], strict=True))
+    with np.load(folder / "value_curve.npz") as v:
+        return v["grid"], {last_step: v["normalised"]}
+
+
 def load_results(results: Path):
-    """{(agent, scheme): [per-seed dict(seed, steps, returns, states, value)], seeds ascending} of the
-    finished runs (done.json is written last, so a folder without it is still running)."""
+    """{(agent, scheme): [per-seed dict]} of the finished runs (done.json is written last, so a folder without
+    it is still running), seeds ascending. Each dict: seed, steps, returns, states ({step: states}), near
+    ({step: fraction near 480}), values ({step: normalised value curve}), value_grid, value_peak ({step: s of
+    the curve's maximum}) and wall_s; experiments/authors_runs.py builds the same dicts from the authors' runs."""
     runs = defaultdict(list)
     for folder in sorted(results.iterdir()):
         match = FOLDER.match(folder.name)
         if not match or not (folder / "done.json").is_file():
             continue
         steps, returns = read_eval_csv(folder / "eval.csv")
-        with np.load(folder / "value_curve.npz") as v:
-            value = {"grid": v["grid"], "normalised": v["normalised"]}
+        states = read_eval_states(folder / "eval_states.npz")
+        grid, values = read_value_curves(folder, int(steps[-1]))
         done = json.loads((folder / "done.json").read_text())
         runs[(match["agent"], match["scheme"])].append(
-            {"seed": int(match["seed"]), "steps": steps, "returns": returns,
-             "states": read_eval_states(folder / "eval_states.npz"), "value": value,
+            {"seed": int(match["seed"]), "steps": steps, "returns": returns, "states": states,
+             "near": {step: fraction_near_maximum(x) for step, x in states.items()}, "values": values,
+             "value_grid": grid, "value_peak": {step: float(grid[np.argmax(v)]) for step, v in values.items()},
              "wall_s": None if done.get("resumed") else done.get("wall_s")})
     if not runs:
         raise SystemExit(f"plot_case_study.py: error: no finished runs in {results}; run experiments/case_study.py")
     return {key: sorted(seeds, key=lambda r: r["seed"]) for key, seeds in runs.items()}
 
 
-def fraction_near_maximum(states: np.ndarray, near: float = NEAR) -> float:
-    return float(np.mean(np.abs(states - GLOBAL_MAXIMUM) <= near))
+def fraction_near_maximum(states: np.ndarray, band: tuple[float, float] = NEAR_BAND) -> float:
+    """The fraction of ``states`` in ``band`` (lower edge included, upper excluded, as a histogram bin)."""
+    return float(np.mean((states >= band[0]) & (states < band[1])))
 
 
-def arrival_step(states_by_step: dict[int, np.ndarray], threshold: float = ARRIVAL_FRACTION,
-                 near: float = NEAR) -> int | None:
-    """The first evaluation step at which at least ``threshold`` of all the evaluation's states lie
-    within ``near`` of s = 480, or None if no evaluation gets there.
+def arrival_step(near_by_step: dict[int, float], threshold: float = ARRIVAL_FRACTION) -> int | None:
+    """The first evaluation step at which at least ``threshold`` of all the evaluation's states lie near
+    s = 480 (``near_by_step``: {step: that fraction}), or None if no evaluation gets there.
 
     Pooling the states of all episodes of one evaluation (starts drawn from U(0, 600)) makes this
     "the policy goes to 480 from most of the state space", not "one lucky episode passed by"."""
-    for step in sorted(states_by_step):
-        if fraction_near_maximum(states_by_step[step], near) >= threshold:
+    for step in sorted(near_by_step):
+        if near_by_step[step] >= threshold:
             return step
     return None
 
@@ -121,18 +149,32 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     return max(0.0, centre - half_width), min(1.0, centre + half_width)
 
 
-def fisher_one_sided(successes: int, n: int, base_successes: int, base_n: int) -> float:
-    """One-sided Fisher exact test that group A (successes of n) arrives more often than the baseline
-    (base_successes of base_n): the probability, with arrivals shuffled at random over the pooled
-    seeds, that A gets at least ``successes`` of them (hypergeometric tail).
-
-    Written out with math.comb because it is four lines and scipy is not a dependency."""
+def _hypergeometric(successes: int, n: int, base_successes: int, base_n: int):
+    """P(A gets k of the pooled arrivals) for every possible k, with arrivals shuffled at random over the
+    pooled seeds (A has n of them); returns ({k: probability}, observed k)."""
     for k, m in ((successes, n), (base_successes, base_n)):
         if m <= 0 or not 0 <= k <= m:
             raise ValueError(f"need 0 <= successes <= n and n > 0, got {k} of {m}")
     pooled, total = successes + base_successes, n + base_n
-    tail = sum(math.comb(pooled, k) * math.comb(total - pooled, n - k) for k in range(successes, min(pooled, n) + 1))
-    return tail / math.comb(total, n)
+    ks = range(max(0, pooled - base_n), min(pooled, n) + 1)
+    return {k: math.comb(pooled, k) * math.comb(total - pooled, n - k) / math.comb(total, n) for k in ks}, successes
+
+
+def fisher_one_sided(successes: int, n: int, base_successes: int, base_n: int) -> float:
+    """One-sided Fisher exact test that group A (successes of n) arrives more often than the baseline
+    (base_successes of base_n): the probability that A gets at least ``successes`` of the pooled arrivals.
+
+    Written out with math.comb because it is a few lines and scipy is not a dependency."""
+    probabilities, observed = _hypergeometric(successes, n, base_successes, base_n)
+    return min(1.0, sum(p for k, p in probabilities.items() if k >= observed))
+
+
+def fisher_two_sided(successes: int, n: int, other_successes: int, other_n: int) -> float:
+    """Two-sided Fisher exact test that two groups arrive at different rates: the probability of every split
+    of the pooled arrivals that is no more likely than the observed one (R's and scipy's definition)."""
+    probabilities, observed = _hypergeometric(successes, n, other_successes, other_n)
+    limit = probabilities[observed] * (1 + 1e-7)  # ties in probability count, whatever the rounding
+    return min(1.0, sum(p for p in probabilities.values() if p <= limit))
 
 
 def common_steps(seeds) -> list[int]:
@@ -156,55 +198,152 @@ def mean_std(values) -> str:
     return f"{np.mean(values):.2f} ± {np.std(values):.2f}"
 
 
-def arrival_table(runs) -> str:
+def budget(runs) -> int:
+    """The last evaluation step every run of the folder has: the budget the comparisons with the authors use."""
+    return common_steps([r for group in runs.values() for r in group])[-1]
+
+
+def arrival_cell(arrival: int | None, limit: int | None = None) -> str:
+    """'never', the step, or the step in parentheses when it comes after ``limit`` (the authors' runs
+    arriving after our budget)."""
+    if arrival is None:
+        return "never"
+    return f"({arrival})" if limit is not None and arrival > limit else str(arrival)
+
+
+def arrival_table(runs, authors=None) -> str:
+    """One row per scheme and agent, one column per seed; the authors' runs (their seeds 0 to 9 in the columns
+    of our seeds 1 to 10) in a row of their own under ours."""
     seeds = sorted({r["seed"] for group in runs.values() for r in group})
+    limit = budget(runs)
     lines = ["| scheme | agent | " + " | ".join(f"seed {s}" for s in seeds) + " |", "|---|---|" + "---|" * len(seeds)]
     for scheme, agent in present(runs):
-        by_seed = {r["seed"]: arrival_step(r["states"]) for r in runs[(agent, scheme)]}
-        cells = ["" if s not in by_seed else "never" if by_seed[s] is None else str(by_seed[s]) for s in seeds]
+        by_seed = {r["seed"]: arrival_step(r["near"]) for r in runs[(agent, scheme)]}
+        cells = ["" if s not in by_seed else arrival_cell(by_seed[s]) for s in seeds]
         lines.append(f"| {scheme} | {LABELS[agent]} | " + " | ".join(cells) + " |")
-    lines += ["", f"Arrival step of each run: the first evaluation step at which at least "
-              f"{ARRIVAL_FRACTION:g} of all states visited by that evaluation's episodes (starts from U(0, 600)) lie "
-              f"within {NEAR:g} of s = 480. 'never': not within the run's budget; blank: run not finished."]
+        if authors and (agent, scheme) in authors:
+            cells = [arrival_cell(arrival_step(r["near"]), limit) for r in authors[(agent, scheme)]]
+            cells = (cells + [""] * len(seeds))[:len(seeds)]
+            lines.append(f"| {scheme} | {LABELS[agent]} (authors) | " + " | ".join(cells) + " |")
+    lines += ["", f"Arrival step of each run: the first evaluation step at which at least {ARRIVAL_FRACTION:g} of "
+              f"all states visited by that evaluation's episodes (starts from U(0, 600)) lie near s = 480, in "
+              f"[{NEAR_BAND[0]:.2f}, {NEAR_BAND[1]:.2f}) (the authors' histogram bins whose centres lie within 30 "
+              "of 480). 'never': not within the run's budget; blank: run not finished."]
+    if authors:
+        lines.append(f"Rows '(authors)': the authors' published runs ({SOURCE}), their seeds 0 to 9 in the columns "
+                     f"of seeds 1 to 10, over their 2M steps; in parentheses: arrivals after our budget ({limit} "
+                     "steps); 'never': not within 2M steps.")
     return "\n".join(lines) + "\n"
 
 
+def arrivals_by(seeds, limit: int | None = None) -> list[int]:
+    """The arrival steps of the runs that arrive (by ``limit``, when given)."""
+    return [a for a in (arrival_step(r["near"]) for r in seeds) if a is not None and (limit is None or a <= limit)]
+
+
 def rates_table(runs) -> str:
-    lines = ["| scheme | agent | seeds | last step | arrived | rate | 95% Wilson interval | p vs TD3 "
+    lines = ["| scheme | agent | seeds | last step | arrived | rate | 95% Wilson interval | p vs plain "
              "| median arrival step | at 480 at the last step |", "|---|---|---|---|---|---|---|---|---|---|"]
-    arrived = {key: [a for a in (arrival_step(r["states"]) for r in seeds) if a is not None]
-               for key, seeds in runs.items()}
+    arrived = {key: arrivals_by(seeds) for key, seeds in runs.items()}
     for scheme, agent in present(runs):
         seeds, arrivals = runs[(agent, scheme)], arrived[(agent, scheme)]
-        staying = sum(fraction_near_maximum(r["states"][max(r["states"])]) >= ARRIVAL_FRACTION for r in seeds)
+        staying = sum(r["near"][max(r["near"])] >= ARRIVAL_FRACTION for r in seeds)
         low, high = wilson_interval(len(arrivals), len(seeds))
-        base = ("td3", scheme)
-        p = ("–" if agent == "td3" or base not in runs
+        base = (base_agent(agent), scheme)
+        p = ("–" if agent == base[0] or base not in runs
              else f"{fisher_one_sided(len(arrivals), len(seeds), len(arrived[base]), len(runs[base])):.3f}")
         median = f"{np.median(arrivals):.0f}" if arrivals else "–"
         lines.append(f"| {scheme} | {LABELS[agent]} | {len(seeds)} | {common_steps(seeds)[-1]} | {len(arrivals)} "
                      f"| {len(arrivals) / len(seeds):.2f} | [{low:.2f}, {high:.2f}] | {p} | {median} | {staying} |")
     lines += ["", "'arrived': seeds with an arrival step (table above) within their budget; 'rate': arrived / seeds, "
-              f"with its 95% Wilson score interval (z = {Z95}); 'p vs TD3': one-sided Fisher exact test that the "
-              "agent arrives more often than TD3 under the same scheme (small: unlikely by chance); 'median arrival "
-              "step': over the seeds that arrived only; 'at 480 at the last step': seeds whose last evaluation still "
-              "meets the arrival criterion."]
+              f"with its 95% Wilson score interval (z = {Z95}); 'p vs plain': one-sided Fisher exact test that the "
+              "agent arrives more often than the plain learner (TD3, or SAC for the SAC agents) under the same "
+              "scheme (small: unlikely by chance); 'median arrival step': over the seeds that arrived only; 'at 480 "
+              "at the last step': seeds whose last evaluation still meets the arrival criterion."]
     return "\n".join(lines) + "\n"
 
 
-def fixed_step_table(runs) -> str:
+def rate_cell(k: int, n: int) -> str:
+    low, high = wilson_interval(k, n)
+    return f"{k}/{n} = {k / n:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def authors_rates_table(runs, authors) -> str:
+    """Our arrival rate against the authors' at our budget (same steps, same criterion), their rate over their
+    2M steps, and a two-sided Fisher exact test of whether our rate and theirs differ."""
+    limit = budget(runs)
+    lines = [f"| scheme | agent | ours by {limit} | authors by {limit} | p (ours vs authors) "
+             f"| authors by {CASE_STUDY_STEPS} |", "|---|---|---|---|---|---|"]
+    for scheme, agent in present(runs):
+        if (agent, scheme) not in authors:
+            continue
+        ours, theirs = runs[(agent, scheme)], authors[(agent, scheme)]
+        k, n = len(arrivals_by(ours, limit)), len(ours)
+        k_a, n_a = len(arrivals_by(theirs, limit)), len(theirs)
+        lines.append(f"| {scheme} | {LABELS[agent]} | {rate_cell(k, n)} | {rate_cell(k_a, n_a)} "
+                     f"| {fisher_two_sided(k, n, k_a, n_a):.3f} | {rate_cell(len(arrivals_by(theirs)), n_a)} |")
+    lines += ["", "Arrived seeds / seeds = rate [95% Wilson interval], by the given step; 'p (ours vs authors)': "
+              "two-sided Fisher exact test that the two rates at our budget differ (small: unlikely by chance). "
+              f"Authors: {SOURCE}, 10 seeds x 2M steps."]
+    return "\n".join(lines) + "\n"
+
+
+def value_at(run, step: int, key: str) -> float:
+    """A run's return ('returns') or near-480 fraction ('near') at one evaluation step."""
+    if key == "near":
+        return run["near"][step]
+    return float(run["returns"][run["steps"].tolist().index(step)])
+
+
+def fixed_step_table(runs, authors=None) -> str:
     picks = summary_steps(common_steps([r for group in runs.values() for r in group]))
     lines = ["| scheme | agent | seeds | " + " | ".join(f"return @ {s}" for s in picks) + " | "
              + " | ".join(f"near 480 @ {s}" for s in picks) + " |",
              "|---|---|---|" + "---|" * (2 * len(picks))]
+    # the authors evaluated every 5000 steps: a folder evaluated elsewhere gets no rows of theirs
+    authors = authors if authors and all(set(picks) <= set(r["near"]) for g in authors.values() for r in g) else None
+    sources = [("", runs)] + ([(" (authors)", authors)] if authors else [])
     for scheme, agent in present(runs):
-        seeds = runs[(agent, scheme)]
-        cells = [mean_std([r["returns"][r["steps"].tolist().index(step)] for r in seeds]) for step in picks]
-        cells += [mean_std([fraction_near_maximum(r["states"][step]) for r in seeds]) for step in picks]
-        lines.append(f"| {scheme} | {LABELS[agent]} | {len(seeds)} | " + " | ".join(cells) + " |")
+        for suffix, group in sources:
+            if (agent, scheme) not in group:
+                continue
+            seeds = group[(agent, scheme)]
+            cells = [mean_std([value_at(r, step, key) for r in seeds]) for key in ("returns", "near") for step in picks]
+            lines.append(f"| {scheme} | {LABELS[agent]}{suffix} | {len(seeds)} | " + " | ".join(cells) + " |")
     lines += ["", "'return': mean evaluation return (10 episodes from U(0, 600)); 'near 480': fraction of "
-              f"evaluation states with |s - 480| <= {NEAR:g}; both mean ± std over seeds, at the evaluation steps "
-              f"nearest to {', '.join(f'{q:g}' for q in SUMMARY_FRACTIONS)} of the last step all runs share."]
+              f"evaluation states in [{NEAR_BAND[0]:.2f}, {NEAR_BAND[1]:.2f}); both mean ± std over seeds, at the "
+              f"evaluation steps nearest to {', '.join(f'{q:g}' for q in SUMMARY_FRACTIONS)} of the last step all "
+              "runs share." + (f" Rows '(authors)': their runs ({SOURCE}) at the same steps." if authors else "")]
+    return "\n".join(lines) + "\n"
+
+
+def peak_cell(peaks: list[float]) -> str:
+    near = sum(NEAR_BAND[0] <= p < NEAR_BAND[1] for p in peaks)
+    return f"{np.median(peaks):.0f} [{min(peaks):.0f}–{max(peaks):.0f}], {near}/{len(peaks)} near 480"
+
+
+def value_peak_table(runs, authors=None, steps=VALUE_PEAK_STEPS) -> str:
+    """Where each group's value curve peaks at the given steps: the median state of the maximum over seeds,
+    its range, and how many seeds peak near 480; the authors' runs beside ours."""
+    have = {step for group in runs.values() for r in group for step in r["values"]}
+    steps = [s for s in steps if s in have] or [budget(runs)]  # a short grid: its last step
+    sources = [("ours", runs)] + ([("authors", authors)] if authors else [])
+    lines = ["| scheme | agent | runs | " + " | ".join(f"peak @ {s}" for s in steps) + " |",
+             "|---|---|---|" + "---|" * len(steps)]
+    for scheme, agent in present(runs):
+        for name, group in sources:
+            seeds = group.get((agent, scheme), [])
+            cells = []
+            for step in steps:
+                peaks = [r["value_peak"][step] for r in seeds if step in r["value_peak"]]
+                cells.append(peak_cell(peaks) if peaks else "–")
+            if seeds and any(c != "–" for c in cells):
+                lines.append(f"| {scheme} | {LABELS[agent]} | {name} | " + " | ".join(cells) + " |")
+    lines += ["", "State s where the min-max normalised value curve (the mean of min(Q1, Q2) over the two unit "
+              "steps that land on s; ALH critics given the h' left by the evaluation) is largest: median over the "
+              "seeds that have a curve at that step [min–max], and the seeds whose peak lies near 480. Our runs have "
+              "a curve at every evaluation when they ran with --save-value-curves, else only at their last step; "
+              "'–': no run of the group has one there."]
     return "\n".join(lines) + "\n"
 
 
@@ -226,11 +365,17 @@ def time_table(runs) -> str:
     return "\n".join(lines) + "\n"
 
 
-def results_markdown(runs) -> str:
-    return "\n".join(["## Arrival at s = 480, per seed", "", arrival_table(runs),
-                      "## Arrival rate over seeds", "", rates_table(runs),
-                      "## Return and time near s = 480 at fixed steps", "", fixed_step_table(runs),
-                      "## Time per run", "", time_table(runs)])
+def results_markdown(runs, authors=None) -> str:
+    """Every table of results.md; ``authors`` (authors_runs.case_study_runs()) adds their runs beside ours."""
+    authors = {key: seeds for key, seeds in (authors or {}).items() if key in runs} or None
+    sections = [("Arrival at s = 480, per seed", arrival_table(runs, authors)),
+                ("Arrival rate over seeds", rates_table(runs))]
+    if authors:
+        sections.append(("Arrival rate: ours against the authors' runs", authors_rates_table(runs, authors)))
+    sections += [("Return and time near s = 480 at fixed steps", fixed_step_table(runs, authors)),
+                 ("Where the value curve peaks", value_peak_table(runs, authors)),
+                 ("Time per run", time_table(runs))]
+    return "\n".join(f"## {title}\n\n{table}" for title, table in sections)
 
 
 def save_png(fig, path: Path) -> None:
@@ -273,7 +418,7 @@ def draw_run_states(ax, run, norm):
     mesh = ax.pcolormesh(step_edges(sorted(pooled)), STATE_BINS, state_histogram(pooled), norm=norm, cmap="viridis",
                          shading="flat", rasterized=True)
     ax.axhline(GLOBAL_MAXIMUM, color="white", linestyle=":", linewidth=0.7)
-    arrival = arrival_step(run["states"])
+    arrival = arrival_step(run["near"])
     if arrival is not None:
         ax.axvline(arrival, color="red", linestyle="--", linewidth=1.0)
     ax.text(0.02, 0.93, "never" if arrival is None else f"arrives {STEP_FORMAT(arrival)}", transform=ax.transAxes,
@@ -289,7 +434,7 @@ def plot_state_distributions(runs, scheme, path: Path, gamma=0.25):
     agents = [a for a in AGENTS if (a, scheme) in runs]
     by_run = {(agent, r["seed"]): r for agent in agents for r in runs[(agent, scheme)]}
     seeds = sorted({seed for _, seed in by_run})
-    fig, axes = plt.subplots(len(seeds), len(agents), figsize=(1.0 + 2.5 * len(AGENTS), 1.8 + 0.9 * len(seeds)),
+    fig, axes = plt.subplots(len(seeds), len(agents), figsize=(1.0 + 2.5 * len(agents), 1.8 + 0.9 * len(seeds)),
                              sharex=True, sharey=True, squeeze=False, layout="constrained")
     norm = PowerNorm(gamma, vmin=0, vmax=1)
     for (row, seed), (col, agent) in product(enumerate(seeds), enumerate(agents)):
@@ -312,7 +457,7 @@ def plot_state_distributions(runs, scheme, path: Path, gamma=0.25):
     fig.supylabel("evaluation state s (dotted: 480)", fontsize=8)
     fig.suptitle(f"{scheme} scheme: evaluation states over training, one panel per run\ncolour: fraction of the "
                  f"evaluation's states per 10-wide bin (scale ^{gamma}); red dashed: arrival (>= {ARRIVAL_FRACTION:g} "
-                 f"of the states within {NEAR:g} of 480)", fontsize=8)
+                 f"of the states in [{NEAR_BAND[0]:.0f}, {NEAR_BAND[1]:.0f}))", fontsize=8)
     save_png(fig, path)
 
 
@@ -335,20 +480,64 @@ def scheme_agent_grid(runs, title):
     return fig, groups
 
 
-def plot_value_curves(runs, path: Path):
-    fig, groups = scheme_agent_grid(runs, "Critic value at the end of training (min-max normalised)\nline: mean, band: "
-                                    "25th-75th percentile over seeds; dotted: true reward")
+def plot_value_curves(runs, path: Path, step: int, authors=None):
+    """The paper's Figures 3 and 6 at one evaluation step: each group's mean value curve and IQR over the
+    seeds that have a curve there, the authors' mean curve at the same step dashed when they have one."""
+    fig, groups = scheme_agent_grid(runs, f"Critic value at step {step} (min-max normalised)\nline: mean, band: "
+                                    "25th-75th percentile over seeds; dotted: true reward"
+                                    + ("; dashed: the authors' runs, mean" if authors else ""))
     for ax, agent, seeds in groups:
-        grid = seeds[0]["value"]["grid"]
+        scheme = next(key[1] for key, group in runs.items() if group is seeds)
+        grid = seeds[0]["value_grid"]
         reward = multinorm_reward(grid)
         ax.plot(grid, (reward - reward.min()) / (reward.max() - reward.min()), color="gray", linestyle=":")
-        curves = np.stack([r["value"]["normalised"] for r in seeds])
-        low, high = np.percentile(curves, [25, 75], axis=0)
-        ax.plot(grid, curves.mean(axis=0), color=COLOURS[agent])
-        ax.fill_between(grid, low, high, color=COLOURS[agent], alpha=0.25, linewidth=0)
+        curves = [r["values"][step] for r in seeds if step in r["values"]]
+        if curves:
+            curves = np.stack(curves)
+            low, high = np.percentile(curves, [25, 75], axis=0)
+            ax.plot(grid, curves.mean(axis=0), color=COLOURS[agent], label=f"ours ({len(curves)})")
+            ax.fill_between(grid, low, high, color=COLOURS[agent], alpha=0.25, linewidth=0)
+        theirs = [r["values"][step] for r in (authors or {}).get((agent, scheme), []) if step in r["values"]]
+        if theirs:
+            ax.plot(authors[(agent, scheme)][0]["value_grid"], np.mean(theirs, axis=0), color="black",
+                    linestyle="--", linewidth=0.9, label=f"authors ({len(theirs)})")
+        ax.legend(fontsize=6, loc="lower left")
     fig.supylabel("normalised value", fontsize=8)
-    fig.supxlabel("state s'\nALH critics are given the h' left at the end of the last evaluation episode "
+    fig.supxlabel("state s'\nALH critics are given the h' left at the end of the evaluation's last episode "
                   "(as the authors did)", fontsize=8)
+    save_png(fig, path)
+
+
+def plot_authors_curves(runs, authors, path: Path):
+    """Mean near-480 fraction and mean return over the authors' 2M steps, theirs dashed, ours solid over our
+    budget, one panel per scheme and measure; log-scaled steps so that our 50k-100k stays readable."""
+    schemes = [s for s in SCHEMES if any((a, s) in runs for a in AGENTS)]
+    fig, axes = plt.subplots(2, len(schemes), figsize=(1.0 + 4.5 * len(schemes), 6.0), sharex=True, squeeze=False,
+                             layout="constrained")
+    for col, scheme in enumerate(schemes):
+        for agent in AGENTS:
+            for source, group, style in (("ours", runs, "-"), ("authors", authors, "--")):
+                seeds = group.get((agent, scheme))
+                if not seeds:
+                    continue
+                steps = [s for s in common_steps(seeds) if s > 0]
+                near = np.mean([[r["near"][s] for s in steps] for r in seeds], axis=0)
+                returns = np.nanmean([[value_at(r, s, "returns") for s in steps] for r in seeds], axis=0)
+                label = f"{LABELS[agent]}, {source} ({len(seeds)})"
+                axes[0][col].plot(steps, near, style, color=COLOURS[agent], linewidth=1, label=label)
+                axes[1][col].plot(steps, returns, style, color=COLOURS[agent], linewidth=1, label=label)
+        axes[0][col].set_title(f"{scheme} scheme", fontsize=9)
+        axes[0][col].legend(fontsize=6)
+    axes[0][0].set_ylabel("fraction of evaluation states near 480", fontsize=8)
+    axes[1][0].set_ylabel("mean evaluation return", fontsize=8)
+    for ax in axes.flat:
+        ax.set_xscale("log")
+        ax.xaxis.set_major_formatter(STEP_FORMAT)
+        ax.tick_params(labelsize=7)
+    axes[1][0].set_yscale("symlog", linthresh=10, linscale=2)
+    fig.supxlabel("training step (log scale)", fontsize=8)
+    fig.suptitle(f"Ours (solid) against the authors' published runs (dashed, {SOURCE}): means over seeds",
+                 fontsize=9)
     save_png(fig, path)
 
 
@@ -376,16 +565,27 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, default=DEFAULT_RESULTS)
     parser.add_argument("--out", type=Path, default=None, help="default: <results>/figures")
+    parser.add_argument("--value-step", type=int, default=None,
+                        help="evaluation step of the value-curve figure (default: the last step all runs share)")
+    parser.add_argument("--authors", action=argparse.BooleanOptionalAction, default=True,
+                        help="put the authors' published runs beside ours (experiments/reference/authors)")
     opts = parser.parse_args(argv)
     out = opts.out or opts.results / "figures"
     out.mkdir(parents=True, exist_ok=True)
     runs = load_results(opts.results)
+    authors = {key: seeds for key, seeds in case_study_runs().items() if key in runs} if opts.authors else {}
+    step = opts.value_step or budget(runs)
+    if not any(step in r["values"] for group in runs.values() for r in group):
+        raise SystemExit(f"plot_case_study.py: error: no run has a value curve at step {step}; runs made with "
+                         "--save-value-curves have one at every evaluation, older runs only at their last step")
     for scheme in SCHEMES:
         if any((a, scheme) in runs for a in AGENTS):
             plot_state_distributions(runs, scheme, out / f"state_distribution_{scheme}.png")
-    plot_value_curves(runs, out / "value_curves.png")
+    plot_value_curves(runs, out / "value_curves.png", step, authors)
     plot_eval_returns(runs, out / "eval_returns.png")
-    (out / "results.md").write_text(results_markdown(runs))
+    if authors:
+        plot_authors_curves(runs, authors, out / "authors_curves.png")
+    (out / "results.md").write_text(results_markdown(runs, authors))
     print(f"figures and results.md written to {out}")
 
 

@@ -1,6 +1,6 @@
 """MuJoCo sweep (paper Sec. 4.3, 4.4, App. B) and offline grid (App. C): env ids (or dataset ids) x agent
-variants x seeds, each run one process of td3_alh.py, ddpg_alh.py or td3_bc_alh.py, on a local process pool
-or as Ray tasks.
+variants x seeds, each run one process of td3_alh.py, ddpg_alh.py, sac_alh.py or td3_bc_alh.py, on a local
+process pool or as Ray tasks.
 
     python experiments/sweep.py --preset small                       # this machine, under 90 min
     python experiments/sweep.py --preset paper --backend ray --address auto --results /shared/alh
@@ -16,6 +16,9 @@ Online presets (every value can be overridden by its flag):
   halfcheetah-150k: HalfCheetah-v4 in the paper preset's settings; td3-plain, td3-alh-g, td3-alh-a; 5 seeds;
          150k steps (where the authors' runs already separate ALH from TD3; about 2.5 h here at two runs at
          a time).
+  sac-halfcheetah-50k: HalfCheetah-v4; sac-plain and sac-alh-a; 3 seeds; 50k steps with SAC's own 5k random
+         warm-up steps; evaluation every 5000 steps over 10 episodes; bootstrapping through truncation (SAC's
+         and the scripts' default).
   paper: the eight tasks in their v4 versions; every TD3 and DDPG variant; 10 seeds; 1M steps,
          25k warm-up; evaluation every 5000 steps over 10 episodes; --truncation-as-terminal, the
          authors' time-limit setting (their gym v3 code stored `done_bool = float(done)`, so a
@@ -25,22 +28,22 @@ Online presets (every value can be overridden by its flag):
 Offline presets (App. C; datasets made by experiments/make_datasets.py or Minari's own):
   offline-small: alh-small/hopper/{random,medium,medium-replay}-v0; alh-bc, alh, td3-bc, bc;
          3 seeds; 10k gradient steps; evaluation every 1000 steps over 5 episodes; checkpoints
-         every 5000 steps. --ablations adds the three ablations of ALH+BC on every dataset.
+         every 5000 steps. --ablations adds the three ablations of ALH+BC and of ALH on every dataset.
   offline-paper: the 15 D4RL MuJoCo datasets {halfcheetah,hopper,walker2d}/{random,medium,
          medium-replay,medium-expert,expert}-v0 under the namespace alh-d4rl (make_datasets.py
-         --preset d4rl); the four methods, plus the three ablations on the halfcheetah datasets
-         (Table 4); 5 seeds, as the TD3+BC paper (the ALH paper reports one trial evaluated with
+         --preset d4rl); the four methods, plus the three ablations of ALH+BC and of ALH on the
+         halfcheetah datasets (Table 4); 5 seeds, as the TD3+BC paper (the ALH paper reports one trial evaluated with
          5 seeds); 1M gradient steps, evaluation every 5000 steps over 10 episodes; checkpoints
          every 50k steps.
   --namespace NS replaces the namespace (first part) of every dataset id, and prefixes ids given as
   env/name-vN. Minari's own `mujoco` namespace has only simple, medium and expert datasets, e.g.
       --preset offline-paper --namespace mujoco --datasets {halfcheetah,hopper,walker2d}/{simple,medium,expert}-v0
 
-Online variants: {td3,ddpg}-plain, {td3,ddpg}-alh-g, {td3,ddpg}-alh-a, and the ablations
-{td3,ddpg}-alh-{g,a}-no-{detach,localization,adaptation}. Each run lives in
-<results>/<env>__<variant>__seed<k>/ (eval.csv at its top when done).
+Online variants: {td3,ddpg,sac}-plain, {td3,ddpg,sac}-alh-g, {td3,ddpg,sac}-alh-a, and the ablations
+{td3,ddpg,sac}-alh-{g,a}-no-{detach,localization,adaptation} (sac: sac_alh.py, ALH on SAC; not in the
+paper). Each run lives in <results>/<env>__<variant>__seed<k>/ (eval.csv at its top when done).
 Offline methods: alh-bc (ALH+BC), alh (no BC term), td3-bc (no hypothesis), bc (BC only) and the
-ablations alh-bc-no-{detach,localization,adaptation}. Each run lives in
+ablations alh-bc-no-{detach,localization,adaptation} and alh-no-{...}. Each run lives in
 <results>/<dataset id with '/' replaced by '.'>__<method>__seed<k>/.
 
 A repeated command skips finished runs and resumes unfinished ones from their last checkpoint
@@ -66,7 +69,8 @@ MODES = {"plain": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"]}
 for _base in ("alh-g", "alh-a"):
     for _ablation in ABLATIONS:
         MODES[f"{_base}-no-{_ablation}"] = [*MODES[_base], f"--no-{_ablation}"]
-VARIANTS = {f"{agent}-{mode}": (agent, flags) for agent in ("td3", "ddpg") for mode, flags in MODES.items()}
+VARIANTS = {f"{agent}-{mode}": (agent, flags) for agent in ("td3", "ddpg", "sac") for mode, flags in MODES.items()}
+PAPER_VARIANTS = [v for v, (agent, _) in VARIANTS.items() if agent in ("td3", "ddpg")]
 PAPER_ENVS = ["HalfCheetah-v4", "Hopper-v4", "Walker2d-v4", "Ant-v4", "Humanoid-v4", "Reacher-v4",
               "InvertedDoublePendulum-v4", "InvertedPendulum-v4"]
 ONLINE_PRESETS = {
@@ -76,15 +80,20 @@ ONLINE_PRESETS = {
     "halfcheetah-150k": dict(envs=["HalfCheetah-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"], seeds=5,
                              total_timesteps=150_000, learning_starts=25_000, eval_frequency=5_000, eval_episodes=10,
                              truncation_as_terminal=True),
-    "paper": dict(envs=PAPER_ENVS, variants=list(VARIANTS), seeds=10, total_timesteps=1_000_000,
+    "sac-halfcheetah-50k": dict(envs=["HalfCheetah-v4"], variants=["sac-plain", "sac-alh-a"], seeds=3,
+                                total_timesteps=50_000, learning_starts=5_000, eval_frequency=5_000, eval_episodes=10,
+                                truncation_as_terminal=False),
+    "paper": dict(envs=PAPER_ENVS, variants=PAPER_VARIANTS, seeds=10, total_timesteps=1_000_000,
                   learning_starts=25_000, eval_frequency=5_000, eval_episodes=10, truncation_as_terminal=True),
 }
 
 # td3_bc_alh.py's flags per offline method: ALH+BC is its default
 OFFLINE_METHODS = {"alh-bc": [], "alh": ["--no-bc"], "td3-bc": ["--no-hypothesis"], "bc": ["--bc-only"],
-                   **{f"alh-bc-no-{a}": [f"--no-{a}"] for a in ABLATIONS}}
+                   **{f"alh-bc-no-{a}": [f"--no-{a}"] for a in ABLATIONS},
+                   **{f"alh-no-{a}": ["--no-bc", f"--no-{a}"] for a in ABLATIONS}}
 OFFLINE_MAIN_METHODS = ["alh-bc", "alh", "td3-bc", "bc"]
-OFFLINE_ABLATIONS = [f"alh-bc-no-{a}" for a in ABLATIONS]
+# the paper's Table 4 ablates both ALH+BC and ALH
+OFFLINE_ABLATIONS = [f"{base}-no-{a}" for base in ("alh-bc", "alh") for a in ABLATIONS]
 D4RL_ENVS = ["halfcheetah", "hopper", "walker2d"]
 D4RL_QUALITIES = ["random", "medium", "medium-replay", "medium-expert", "expert"]
 OFFLINE_PRESETS = {
@@ -214,14 +223,15 @@ def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=list(PRESETS), default="small",
                         help="see above; paper and halfcheetah-150k run with --truncation-as-terminal (the authors' "
-                             "time limits), small bootstraps through truncation (the correct default)")
+                             "time limits), small and sac-halfcheetah-50k bootstrap through truncation (the correct "
+                             "default)")
     parser.add_argument("--envs", nargs="+", help="online: env ids (default: the preset's)")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), help="online: default: the preset's")
     parser.add_argument("--learning-starts", type=int, help="online: random warm-up steps")
     parser.add_argument("--truncation-as-terminal", action=argparse.BooleanOptionalAction, default=None,
                         help="online: treat time-limit truncation as terminal (the authors' setting; default: on "
                              "for --preset paper and halfcheetah-150k, off, i.e. bootstrap through truncation, for "
-                             "--preset small)")
+                             "--preset small and sac-halfcheetah-50k)")
     parser.add_argument("--datasets", nargs="+", help="offline: dataset ids, e.g. alh-small/hopper/medium-v0")
     parser.add_argument("--methods", nargs="+", choices=list(OFFLINE_METHODS), help="offline: default: the preset's")
     parser.add_argument("--ablations", action=argparse.BooleanOptionalAction, default=None,

@@ -7,8 +7,8 @@ import torch
 from envs import value_curve
 from experiments import case_study, common, plot_case_study
 
-FILES_WRITTEN = ["eval_returns.png", "results.md", "state_distribution_bias.png", "state_distribution_non-bias.png",
-                 "value_curves.png"]
+FILES_WRITTEN = ["authors_curves.png", "eval_returns.png", "results.md", "state_distribution_bias.png",
+                 "state_distribution_non-bias.png", "value_curves.png"]
 
 
 class KnownCritic(torch.nn.Module):
@@ -66,8 +66,13 @@ def test_tiny_case_study_records_and_plots_every_file(tmp_path):
     plot_case_study.main(["--results", str(results), "--out", str(out)])
     assert sorted(p.name for p in out.iterdir()) == FILES_WRITTEN
     table = (out / "results.md").read_text()
-    assert table.count("| non-bias | TD3 |") == 4 and table.count("| bias | ALH-a |") == 4  # one row in each table
-    assert "return @ 600" in table and "near 480 @ 300" in table
+    # one row in each of our 5 tables, and the authors' rates beside ours
+    assert table.count("| non-bias | TD3 | ") == 6 and table.count("| bias | ALH-a | ") == 6
+    assert table.count("| non-bias | TD3 (authors) |") == 1  # the arrival row; they have no step 300 or 600
+    assert "return @ 600" in table and "near 480 @ 300" in table and "peak @ 600" in table
+    plot_case_study.main(["--results", str(results), "--out", str(tmp_path / "plain"), "--no-authors"])
+    assert "(authors)" not in (tmp_path / "plain" / "results.md").read_text()
+    assert not (tmp_path / "plain" / "authors_curves.png").exists()
 
 
 def test_reuse_copies_only_runs_finished_with_the_same_config_and_ignores_output_only_flags(tmp_path):
@@ -89,10 +94,13 @@ def test_reuse_copies_only_runs_finished_with_the_same_config_and_ignores_output
     assert not new_jobs[1][0].exists()
 
 
-def test_fraction_near_maximum_counts_both_edges_of_the_band():
-    states = np.array([450.0, 480.0, 510.0, 510.1, 449.9, 0.0])
+def test_near_480_is_the_band_of_the_authors_histogram_bins_within_30_of_480():
+    edges = np.linspace(-10, 610, 100)  # their 99 bins; bins 73 to 82 have centres in [450, 510]
+    assert plot_case_study.NEAR_BAND == pytest.approx((edges[73], edges[83]))
+    assert plot_case_study.NEAR_BAND == pytest.approx((447.1717, 509.7980), abs=1e-4)
+    states = np.array([447.2, 480.0, 509.7, 509.8, 447.1, 0.0])
     assert plot_case_study.fraction_near_maximum(states) == pytest.approx(0.5)
-    assert plot_case_study.fraction_near_maximum(states, near=40.0) == pytest.approx(5 / 6)
+    assert plot_case_study.fraction_near_maximum(states, band=(440.0, 520.0)) == pytest.approx(5 / 6)
 
 
 def at_480(near, total=10):
@@ -100,17 +108,21 @@ def at_480(near, total=10):
     return np.array([480.0] * near + [240.0] * (total - near))
 
 
+def near(states_by_step):
+    return {step: plot_case_study.fraction_near_maximum(x) for step, x in states_by_step.items()}
+
+
 def test_arrival_is_the_first_step_whose_fraction_reaches_the_threshold():
     states = {300: at_480(9), 100: at_480(4), 200: at_480(6), 400: at_480(0)}  # order of the keys does not matter
-    assert plot_case_study.arrival_step(states) == 200
-    assert plot_case_study.arrival_step(states, threshold=0.9) == 300
-    assert plot_case_study.arrival_step(states, threshold=0.95) is None
+    assert plot_case_study.arrival_step(near(states)) == 200
+    assert plot_case_study.arrival_step(near(states), threshold=0.9) == 300
+    assert plot_case_study.arrival_step(near(states), threshold=0.95) is None
 
 
 def test_arrival_counts_exactly_half_and_never_arrives_below_it():
-    assert plot_case_study.arrival_step({100: at_480(4), 200: at_480(5), 300: at_480(10)}) == 200
-    assert plot_case_study.arrival_step({100: at_480(49, 100), 200: at_480(2, 5)}) is None
-    assert plot_case_study.arrival_step({100: np.array([449.0, 511.0])}) is None  # outside |s - 480| <= 30
+    assert plot_case_study.arrival_step(near({100: at_480(4), 200: at_480(5), 300: at_480(10)})) == 200
+    assert plot_case_study.arrival_step(near({100: at_480(49, 100), 200: at_480(2, 5)})) is None
+    assert plot_case_study.arrival_step(near({100: np.array([447.0, 510.0])})) is None  # outside the band
 
 
 @pytest.mark.parametrize(("successes", "n", "low", "high"), [
@@ -139,6 +151,22 @@ def test_wilson_interval_rejects_impossible_counts():
 ])
 def test_fisher_one_sided_matches_hand_computed_tails(counts, p):
     assert plot_case_study.fisher_one_sided(*counts) == pytest.approx(p, abs=1e-12)
+
+
+@pytest.mark.parametrize("counts, p", [
+    # pooled 3 of 20, A has 10: P(k) = C(3,k) C(17,10-k) / C(20,10) = 0.105, 0.395, 0.395, 0.105 for k = 0..3;
+    # the observed k = 3 and the equally likely k = 0 are the splits no more likely than it
+    ((3, 10, 0, 10), 2 * 19448 / 184756),
+    ((0, 10, 3, 10), 2 * 19448 / 184756),  # symmetric
+    ((1, 10, 2, 10), 1.0),                 # every split is at most as likely as the most likely one
+    ((0, 10, 0, 10), 1.0),
+    # pooled 5 of 15, A has 5: P(k) = C(5,k) C(10,5-k) / C(15,5) = (252, 1050, 1200, 450, 50, 1) / 3003;
+    # observed k = 4: the splits k = 4 and k = 5 are no more likely
+    ((4, 5, 1, 10), (50 + 1) / 3003),
+    ((5, 5, 0, 10), 1 / 3003),
+])
+def test_fisher_two_sided_matches_hand_computed_sums(counts, p):
+    assert plot_case_study.fisher_two_sided(*counts) == pytest.approx(p, abs=1e-12)
 
 
 def test_fisher_one_sided_rejects_impossible_counts():
@@ -208,7 +236,7 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
     sections = markdown.split("## ")[1:]
     assert [s.splitlines()[0] for s in sections] == [
         "Arrival at s = 480, per seed", "Arrival rate over seeds", "Return and time near s = 480 at fixed steps",
-        "Time per run"]
+        "Where the value curve peaks", "Time per run"]
     rows = [[line for line in s.splitlines() if line.startswith("|")] for s in sections]
     assert rows[0] == [
         "| scheme | agent | seed 1 | seed 2 |",
@@ -233,7 +261,13 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
         "| bias | ALH-g | 2 | -4.00 ± 1.00 | -4.00 ± 1.00 | -4.00 ± 1.00 | 0.00 ± 0.00 | 0.00 ± 0.00 | 0.25 ± 0.25 |",
         "| bias | ALH-a | 1 | -6.00 ± 0.00 | -6.00 ± 0.00 | -6.00 ± 0.00 | 0.20 ± 0.00 | 0.10 ± 0.00 | 0.00 ± 0.00 |",
     ]
-    assert rows[3][2:] == [
+    assert rows[3][2:] == [  # value_curve.npz of every fake run rises to s = 600, at the run's last step
+        "| non-bias | TD3 | ours | 600 [600–600], 0/2 near 480 |",
+        "| non-bias | ALH-a | ours | 600 [600–600], 0/2 near 480 |",
+        "| bias | ALH-g | ours | 600 [600–600], 0/2 near 480 |",
+        "| bias | ALH-a | ours | 600 [600–600], 0/1 near 480 |",
+    ]
+    assert rows[4][2:] == [
         "| non-bias | TD3 | 2 | 0 | 90 | 60–120 | 3.0 |",
         "| non-bias | ALH-a | 2 | 1 | 60 | 60–60 | 1.0 |",
         "| bias | ALH-g | 2 | 0 | 90 | 60–120 | 3.0 |",
@@ -241,7 +275,45 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
     ]
     for section in sections:  # every table is followed by its legend
         assert section.rstrip().splitlines()[-1].startswith(
-            ("Arrival step of each run", "'arrived'", "'return'", "Wall time of each run"))
+            ("Arrival step of each run", "'arrived'", "'return'", "State s where", "Wall time of each run"))
+
+
+def fake_authors_run(seed, near_counts, ret, peak):
+    """A run dict as experiments/authors_runs.py builds them, evaluated at 0 and at every step of STEPS and 600."""
+    steps = [0, *STEPS, 600]
+    return {"seed": seed, "steps": np.array(steps), "returns": np.full(len(steps), ret),
+            "near": dict(zip(steps, [k / 10 for k in near_counts], strict=True)), "value_peak": {400: peak},
+            "values": {}, "value_grid": np.arange(-1.0, 602.0), "wall_s": None, "states": None}
+
+
+def test_the_authors_runs_sit_beside_ours_in_every_table(fake_results):
+    authors = {("td3", "non-bias"): [fake_authors_run(0, [0, 0, 0, 0, 0, 0], -7.0, 100.0),
+                                     fake_authors_run(1, [0, 0, 0, 0, 0, 6], -5.0, 300.0)],
+               ("alh-a", "non-bias"): [fake_authors_run(0, [0, 1, 5, 1, 1, 1], 1.0, 480.0)],
+               ("alh-g", "non-bias"): [fake_authors_run(0, [9] * 6, 2.0, 480.0)]}  # no run of ours: left out
+    markdown = plot_case_study.results_markdown(plot_case_study.load_results(fake_results), authors)
+    sections = {s.splitlines()[0]: [line for line in s.splitlines() if line.startswith("|")]
+                for s in markdown.split("## ")[1:]}
+    assert "Arrival rate: ours against the authors' runs" in sections
+    arrivals = sections["Arrival at s = 480, per seed"]
+    assert arrivals[2:5] == ["| non-bias | TD3 | never | never |",
+                             "| non-bias | TD3 (authors) | never | (600) |",  # after our budget of 400
+                             "| non-bias | ALH-a | 200 | 300 |"]
+    assert arrivals[5] == "| non-bias | ALH-a (authors) | 200 |  |"
+    assert not any("ALH-g (authors)" in row for row in arrivals)
+    # ALH-a: ours 2/2 and theirs 1/1 by 400: every split of the 3 arrivals over 3 runs is the observed one, p = 1;
+    # TD3: ours 0/2, theirs 0/2 by 400 and 1/2 by 2M
+    assert sections["Arrival rate: ours against the authors' runs"][2:] == [
+        "| non-bias | TD3 | 0/2 = 0.00 [0.00, 0.66] | 0/2 = 0.00 [0.00, 0.66] | 1.000 | 1/2 = 0.50 [0.09, 0.91] |",
+        "| non-bias | ALH-a | 2/2 = 1.00 [0.34, 1.00] | 1/1 = 1.00 [0.21, 1.00] | 1.000 | 1/1 = 1.00 [0.21, 1.00] |"]
+    fixed = sections["Return and time near s = 480 at fixed steps"]
+    assert fixed[3] == ("| non-bias | TD3 (authors) | 2 | -6.00 ± 1.00 | -6.00 ± 1.00 | -6.00 ± 1.00 "
+                        "| 0.00 ± 0.00 | 0.00 ± 0.00 | 0.00 ± 0.00 |")
+    assert fixed[5] == ("| non-bias | ALH-a (authors) | 1 | 1.00 ± 0.00 | 1.00 ± 0.00 | 1.00 ± 0.00 "
+                        "| 0.50 ± 0.00 | 0.10 ± 0.00 | 0.10 ± 0.00 |")
+    peaks = sections["Where the value curve peaks"]
+    assert "| non-bias | TD3 | authors | 200 [100–300], 0/2 near 480 |" in peaks
+    assert "| non-bias | ALH-a | authors | 480 [480–480], 1/1 near 480 |" in peaks
 
 
 def test_every_figure_is_written_and_modest_in_size(fake_results, tmp_path):
@@ -256,3 +328,41 @@ def test_every_figure_is_written_and_modest_in_size(fake_results, tmp_path):
 def test_plotting_without_results_is_a_clear_error(tmp_path):
     with pytest.raises(SystemExit, match="no finished runs"):
         plot_case_study.main(["--results", str(tmp_path)])
+
+
+def test_sac_agents_run_sac_alh_and_the_td3_argv_is_unchanged(tmp_path):
+    assert case_study.DEFAULT_AGENTS == ["td3", "alh-g", "alh-a"]
+    grid = case_study.jobs(["td3", "alh-a", "sac", "sac-alh-g", "sac-alh-a"], ["non-bias"], [1], 50_000, 25_000,
+                           5000, tmp_path)
+    shared = ["--env-id", "MultiNormEnv-v0", "--batch-size", "512", "--mini-batch-size", "128",
+              "--hypothesis-hidden-dim", "64", "--eval-episodes", "10", "--save-eval-states", "--save-value-curves",
+              "--save-model", "--torch-threads", "1", "--no-progress", "--hidden-dim", "64", "--truncation-as-terminal"]
+
+    def tail(agent):
+        return ["--seed", "1", "--total-timesteps", "50000", "--learning-starts", "25000", "--eval-frequency", "5000",
+                "--checkpoint-frequency", "20000", "--exp-name", f"{agent}__non-bias"]
+
+    # finished runs are recognised by their argv: the TD3 agents' must stay what they were
+    expected = {"td3": ("td3_alh.py", ["--no-hypothesis"]), "alh-a": ("td3_alh.py", ["--adaptive"]),
+                "sac": ("sac_alh.py", ["--no-hypothesis"]), "sac-alh-g": ("sac_alh.py", []),
+                "sac-alh-a": ("sac_alh.py", ["--adaptive"])}
+    for (folder, argv, config), (agent, (script, flags)) in zip(grid, expected.items(), strict=True):
+        assert folder.name == f"{agent}__non-bias__seed1" and config["agent"] == agent
+        assert argv[0].endswith(f"cleanrl_alh/{script}") and argv[1:] == config["argv"] == [*shared, *flags,
+                                                                                            *tail(agent)]
+
+
+def test_record_value_curve_loads_the_critics_of_the_script_that_made_the_run(tmp_path, monkeypatch):
+    sac = common.load_script("sac_alh")
+    loaded = []
+    monkeypatch.setattr(case_study, "load_script", lambda name: loaded.append(name) or common.load_script(name))
+    folder = tmp_path / "sac-alh-a__non-bias__seed1"
+    sac.main(sac.Args(env_id="MultiNormEnv-v0", adaptive=True, total_timesteps=200, learning_starts=100,
+                      batch_size=32, buffer_size=1000, hidden_dim=16, hypothesis_hidden_dim=16, eval_frequency=100,
+                      eval_episodes=1, save_model=True, save_value_curves=True, progress=False, cuda=False,
+                      runs_dir=str(folder / "runs")))
+    case_study.record_value_curve(folder)
+    assert loaded == ["sac_alh"]
+    with np.load(folder / "value_curve.npz") as v, np.load(folder / "value_curves.npz") as every:
+        assert every["steps"].tolist() == [100, 200]
+        np.testing.assert_allclose(every["raw"][-1], v["raw"], rtol=1e-6)  # SAC's soft Q networks, 16 wide

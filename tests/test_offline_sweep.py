@@ -18,7 +18,8 @@ def test_offline_methods_map_to_the_agent_flags():
     assert sweep.OFFLINE_METHODS == {
         "alh-bc": [], "alh": ["--no-bc"], "td3-bc": ["--no-hypothesis"], "bc": ["--bc-only"],
         "alh-bc-no-detach": ["--no-detach"], "alh-bc-no-localization": ["--no-localization"],
-        "alh-bc-no-adaptation": ["--no-adaptation"]}
+        "alh-bc-no-adaptation": ["--no-adaptation"], "alh-no-detach": ["--no-bc", "--no-detach"],
+        "alh-no-localization": ["--no-bc", "--no-localization"], "alh-no-adaptation": ["--no-bc", "--no-adaptation"]}
 
 
 def test_offline_small_preset_one_folder_per_dataset_method_and_seed(tmp_path):
@@ -42,9 +43,11 @@ def test_offline_small_preset_one_folder_per_dataset_method_and_seed(tmp_path):
 
 def test_ablations_on_request_and_on_the_paper_halfcheetah_datasets(tmp_path):
     small = offline_jobs(tmp_path, "--preset", "offline-small", "--ablations")
-    assert len(small) == 3 * 7 * 3
+    assert len(small) == 3 * 10 * 3
     (job,) = [j for j in small if j[0].name == "alh-small.hopper.medium-v0__alh-bc-no-detach__seed2"]
     assert "--no-detach" in job[1] and "--no-bc" not in job[1]
+    (job,) = [j for j in small if j[0].name == "alh-small.hopper.medium-v0__alh-no-adaptation__seed2"]
+    assert "--no-adaptation" in job[1] and "--no-bc" in job[1]
 
     paper = offline_jobs(tmp_path, "--preset", "offline-paper")
     datasets = {config["dataset_id"] for _, _, config in paper}
@@ -52,7 +55,7 @@ def test_ablations_on_request_and_on_the_paper_halfcheetah_datasets(tmp_path):
     assert {config["seed"] for _, _, config in paper} == {1, 2, 3, 4, 5}
     ablated = {config["dataset_id"] for _, _, config in paper if config["method"] in sweep.OFFLINE_ABLATIONS}
     assert ablated == {f"alh-d4rl/halfcheetah/{q}-v0" for q in sweep.D4RL_QUALITIES}
-    assert len(paper) == (15 * 4 + 5 * 3) * 5
+    assert len(paper) == (15 * 4 + 5 * 6) * 5
     argv = paper[0][1]
     assert argv[argv.index("--total-timesteps") + 1] == "1000000"
     assert argv[argv.index("--eval-frequency") + 1] == "5000" and argv[argv.index("--eval-episodes") + 1] == "10"
@@ -193,14 +196,14 @@ ABLATED = {
 def test_table4_percent_of_the_full_alh_bc_known_by_hand(tmp_path):
     results = write_curves(tmp_path / "results", {**CURVES, **ABLATED})
     t4 = aggregate.table4(aggregate.as_datasets(aggregate.load(results)))
-    assert list(t4) == [MEDIUM, WALKER, "average"]  # the random dataset has no ablation
+    assert list(t4) == [MEDIUM, WALKER, aggregate.ALL_DATASETS]  # the random dataset has no ablation
     assert t4[MEDIUM][("Max", "our")] == pytest.approx(100)
     assert t4[MEDIUM][("Max", "no-detach")] == pytest.approx(100 * 20 / 60)
     assert t4[MEDIUM][("Average", "no-detach")] == pytest.approx(100 * (50 / 3) / 40)
     assert t4[WALKER][("Max", "no-adaptation")] == pytest.approx(150)
     assert t4[WALKER][("Average", "no-adaptation")] == pytest.approx(150)
-    assert t4["average"][("Max", "no-detach")] == pytest.approx(100 * 20 / 60)  # one dataset has it
-    assert list(t4["average"]) == [("Max", "our"), ("Max", "no-detach"), ("Max", "no-adaptation"),
+    assert t4[aggregate.ALL_DATASETS][("Max", "no-detach")] == pytest.approx(100 * 20 / 60)  # one dataset has it
+    assert list(t4[aggregate.ALL_DATASETS]) == [("Max", "our"), ("Max", "no-detach"), ("Max", "no-adaptation"),
                                    ("Average", "our"), ("Average", "no-detach"), ("Average", "no-adaptation")]
     out = tmp_path / "out"
     aggregate.main(["--results", str(results), "--out", str(out)])

@@ -1,5 +1,5 @@
-"""What both online scripts must hold alike: every numeric flag checked up front, the actor and
-critic width flag, one clean TensorBoard curve after a resume, model files that load with
+"""What the online scripts (TD3, DDPG, SAC) must hold alike: every numeric flag checked up front, the
+actor and critic width flag, one clean TensorBoard curve after a resume, model files that load with
 weights_only=True, and the authors' rollout quirks behind --authors-rollout."""
 
 import math
@@ -20,7 +20,7 @@ from tests.conftest import ROOT, run_dir_of
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
             hypothesis_hidden_dim=16, eval_frequency=100, eval_episodes=2, log_frequency=50, progress=False,
             save_model=True, cuda=False, torch_threads=1)
-SCRIPTS = ["td3_alh", "ddpg_alh"]
+SCRIPTS = ["td3_alh", "ddpg_alh", "sac_alh"]
 
 
 @pytest.fixture(scope="module", params=SCRIPTS)
@@ -70,11 +70,13 @@ def test_hidden_dim_sets_the_width_of_every_actor_and_critic_layer(script, tmp_p
     saved = torch.load(next(run.glob("*.cleanrl_model")), weights_only=True)
     assert saved["args"]["hidden_dim"] == 24
     critics = [k for k in ("qf1", "qf2", "qf1_target", "qf2_target") if k in saved]
-    for net in ["actor", "target_actor", *critics]:
+    actors = [k for k in ("actor", "target_actor") if k in saved]  # SAC has no target actor
+    for net in [*actors, *critics]:
         weights = {k: v.shape for k, v in saved[net].items() if k.endswith("weight")}
         assert weights["fc1.weight"][0] == 24 and weights["fc2.weight"] == (24, 24), net
-        last = "fc_mu.weight" if "actor" in net else "fc3.weight"
-        assert weights[last][1] == 24, net
+        # the actor's output heads: TD3's and DDPG's fc_mu, SAC's fc_mean and fc_logstd
+        heads = [k for k in weights if k.startswith("fc_")] if "actor" in net else ["fc3.weight"]
+        assert heads and all(weights[k][1] == 24 for k in heads), net
     # --evaluate-checkpoint rebuilds the networks at the saved width (a 256-wide actor would not load)
     returns = script.evaluate_checkpoint(script.Args(evaluate_checkpoint=str(next(run.glob("*.cleanrl_model"))),
                                                      eval_episodes=1, cuda=False))
@@ -132,8 +134,9 @@ def hand_built_evaluation(script, actor, model, args, eval_seed, carry_over):
             h = model.h0.detach().clone()
         done, total = False, 0.0
         while not done:
-            with torch.no_grad():
-                a = actor(torch.as_tensor(s, dtype=torch.float32)[None], h[None])[0].numpy()
+            with torch.no_grad():  # SAC evaluates with the tanh of its policy's mean
+                act = getattr(actor, "deterministic_action", actor)
+                a = act(torch.as_tensor(s, dtype=torch.float32)[None], h[None])[0].numpy()
             a = a.clip(env.action_space.low, env.action_space.high)
             s_next, r, terminated, truncated, _ = env.step(a)
             x = torch.as_tensor(np.concatenate([s, a, [r]]), dtype=torch.float32)
@@ -184,6 +187,8 @@ def test_wrapper_carries_h_over_to_the_next_episode_only_when_asked():
 
 
 def test_authors_rollout_collects_alh_g_data_with_the_h_of_the_last_evaluation(script, tmp_path):
+    if not hasattr(script.Args, "exploration_noise"):
+        pytest.skip("SAC samples its actions from the policy: test_sac_alh.py checks the h it collects with")
     # The actor never trains (policy_frequency beyond the run) and there is no exploration noise, so every
     # collected action after the evaluation at step 200 is actor(s, h') with h' the one that evaluation left.
     args = tiny_args(script, tmp_path, total_timesteps=260, eval_frequency=200, checkpoint_frequency=260,

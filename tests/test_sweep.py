@@ -16,11 +16,32 @@ def finished(results):
     return sorted(p.name for p in results.iterdir() if (p / "done.json").is_file())
 
 
-def test_variants_cover_both_agents_and_every_ablation():
-    assert len(sweep.VARIANTS) == 18
+def test_variants_cover_every_agent_and_every_ablation():
+    assert len(sweep.VARIANTS) == 27
     assert sweep.VARIANTS["td3-alh-a-no-adaptation"] == ("td3", ["--adaptive", "--no-adaptation"])
     assert sweep.VARIANTS["ddpg-plain"] == ("ddpg", ["--no-hypothesis"])
+    assert sweep.VARIANTS["sac-plain"] == ("sac", ["--no-hypothesis"])
+    assert sweep.VARIANTS["sac-alh-g-no-detach"] == ("sac", ["--no-detach"])
     assert len(sweep.PRESETS["paper"]["envs"]) == 8 and sweep.PRESETS["paper"]["seeds"] == 10
+    # the paper's grid is TD3 and DDPG only: SAC variants did not change its jobs
+    assert len(sweep.PRESETS["paper"]["variants"]) == 18
+    assert not any(v.startswith("sac") for v in sweep.PRESETS["paper"]["variants"])
+
+
+def test_sac_preset_runs_sac_alh_with_sac_defaults(tmp_path):
+    jobs = sweep.build_jobs(sweep.parse_args(["--preset", "sac-halfcheetah-50k", "--results", str(tmp_path)]))
+    assert [folder.name for folder, _, _ in jobs] == [f"HalfCheetah-v4__{v}__seed{s}" for s in (1, 2, 3)
+                                                      for v in ("sac-plain", "sac-alh-a")]
+    folder, argv, config = jobs[1]
+    assert argv[0].endswith("cleanrl_alh/sac_alh.py") and argv[1:] == config["argv"] == [
+        "--env-id", "HalfCheetah-v4", "--adaptive", "--seed", "1", "--total-timesteps", "50000",
+        "--learning-starts", "5000", "--eval-frequency", "5000", "--eval-episodes", "10", "--torch-threads", "1",
+        "--checkpoint-frequency", "5000", "--exp-name", "sac-alh-a", "--no-progress", "--no-cuda"]
+    assert "--no-hypothesis" in jobs[0][1] and not any("--truncation-as-terminal" in a for _, a, _ in jobs)
+    (ablation,) = sweep.build_jobs(sweep.parse_args(["--preset", "sac-halfcheetah-50k", "--variants",
+                                                     "sac-alh-a-no-localization", "--seeds", "1",
+                                                     "--results", str(tmp_path)]))
+    assert ablation[1][0].endswith("sac_alh.py") and ablation[1][3:5] == ["--adaptive", "--no-localization"]
 
 
 def test_paper_preset_treats_truncation_as_terminal_and_small_bootstraps(tmp_path):

@@ -1,0 +1,741 @@
+# SAC augmented with hypotheses (ALH, "Augmenting Decision with Hypothesis in RL", ICML 2024, applied here to
+# SAC, which the paper does not cover: docs/sac.md lists the choices), in the style of CleanRL's
+# sac_continuous_action.py. ALH-g: --hypothesis (default); ALH-a: --adaptive; plain SAC from the same code:
+# --no-hypothesis. Everything about hypotheses lives in alh_wrappers; everything about the agent lives here.
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+import tyro
+from tqdm import tqdm
+
+import envs as alh_envs  # noqa: F401  (importing it registers MultiNormEnv-v0)
+from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
+from cleanrl_alh.run_files import (
+    ConfigError,
+    check_finite,
+    check_ranges,
+    check_same_flags,
+    flag,
+    load_checkpoint,
+    non_negative,
+    open_writer,
+    positive,
+    restore_envs,
+    rng_state,
+    save_atomically,
+    set_rng_state,
+    snapshot_envs,
+    write_eval_csv,
+    write_npz,
+    write_value_curves,
+)
+from envs import VALUE_GRID, value_curve
+
+
+@dataclass
+class Args:
+    exp_name: str = os.path.basename(__file__)[: -len(".py")]
+    """the name of this experiment"""
+    seed: int = 1
+    """seed of the experiment"""
+    torch_deterministic: bool = True
+    """if toggled, `torch.backends.cudnn.deterministic=False`"""
+    cuda: bool = True
+    """if toggled, cuda will be enabled by default"""
+    track: bool = False
+    """if toggled, this experiment will be tracked with Weights and Biases"""
+    wandb_project_name: str = "cleanRL"
+    """the wandb's project name"""
+    wandb_entity: str | None = None
+    """the entity (team) of wandb's project"""
+    capture_video: bool = False
+    """whether to capture videos of the agent performances (check out `runs/{run_name}/videos`)"""
+    save_model: bool = False
+    """whether to save the model (actor, soft Q networks, targets, log_alpha, hypothesis model) into
+    `runs/{run_name}`"""
+
+    # Algorithm specific arguments
+    env_id: str = "Hopper-v4"
+    """the id of the environment"""
+    total_timesteps: int = 1000000
+    """total timesteps of the experiments"""
+    buffer_size: int = int(1e6)
+    """the replay memory buffer size"""
+    gamma: float = 0.99
+    """the discount factor gamma"""
+    tau: float = 0.005
+    """target smoothing coefficient (default: 0.005)"""
+    batch_size: int = 256
+    """the batch size of sample from the reply memory"""
+    learning_starts: int = 5000
+    """timestep to start learning"""
+    policy_lr: float = 3e-4
+    """the learning rate of the policy network optimizer"""
+    q_lr: float = 1e-3
+    """the learning rate of the Q network optimizer (and of log_alpha's with --autotune)"""
+    policy_frequency: int = 2
+    """the frequency of training policy (delayed); each delayed update takes this many actor steps"""
+    target_network_frequency: int = 1
+    """the frequency of updates for the target networks"""
+    alpha: float = 0.2
+    """Entropy regularization coefficient (used with --no-autotune)"""
+    autotune: bool = True
+    """automatic tuning of the entropy coefficient (target entropy -|A|)"""
+    truncation_as_terminal: bool = False
+    """treat time-limit truncation as terminal (the authors' setting); default: bootstrap through it"""
+    hidden_dim: int = 256
+    """width of the two hidden layers of the actor and the soft Q networks (the authors' case study: 64)"""
+
+    # ALH specific arguments
+    hypothesis: bool = True
+    """augment actor and soft Q networks with hypotheses (ALH); --no-hypothesis is plain SAC"""
+    adaptive: bool = False
+    """collect training data with the adaptive h' (ALH-a); default: with the live h_0 (ALH-g)"""
+    detach: bool = True
+    """hypotheses fed to actor and critics carry no gradient; --no-detach is the ablation"""
+    localization: bool = True
+    """one localized hypothesis per batch sample; --no-localization: one M(o) per batch (ablation)"""
+    adaptation: bool = True
+    """evaluation adapts h' after every step; --no-adaptation keeps h_0 fixed (ablation)"""
+    authors_rollout: bool = False
+    """reproduce the authors' two rollout quirks: ALH-g collects training data with the h' left at the end
+    of the last evaluation, and evaluation resets h' once per evaluation instead of at every episode"""
+    hypothesis_dim: int = 64
+    """size d_H of a hypothesis"""
+    hypothesis_hidden_dim: int = 256
+    """width H of the encoder M and the denoiser phi (the paper: 256 on MuJoCo, 64 on MultiNormEnv)"""
+    hypothesis_learning_rate: float = 3e-4
+    """Adam learning rate of M and phi"""
+    h0_learning_rate: float = 3e-4
+    """Adam learning rate of the global hypothesis h_0"""
+    delta_mem: int = 10
+    """one weak-model update every delta_mem agent updates"""
+    mini_batch_size: int | None = None
+    """B_mini, size of each localized multiset (default: batch_size // 2)"""
+    sigma: float = 1.0
+    """weight of the diversity term of the weak-model loss"""
+    hypothesis_noise_scale: float = 0.2
+    """denoising noise std, as a fraction of each dimension's range within the set"""
+    hypothesis_distance: Literal["mse", "l2"] = "mse"
+    """D(o, h): 'mse' (the authors' code) or 'l2' (the paper's Eq. 4)"""
+    bias_scheme: bool = False
+    """MultiNormEnv bias scheme: training episodes start in U(200, 260) and warm-up actions are zero; after
+    warm-up, actions are still sampled from the policy (SAC adds no exploration noise that could be switched
+    off: it explores through its policy's entropy); evaluation still starts from U(0, 600)"""
+
+    # Evaluation, outputs and checkpoints
+    eval_frequency: int = 5000
+    """evaluate the policy every this many steps"""
+    eval_episodes: int = 10
+    """number of episodes of each evaluation"""
+    save_eval_states: bool = False
+    """store the states visited by evaluation episodes in `runs/{run_name}/eval_states.npz`"""
+    save_value_curves: bool = False
+    """MultiNormEnv only: at every evaluation, store the critics' value curve over s' in [0, 600] (the paper's
+    value monitoring; an ALH critic gets the h' that evaluation left) in `runs/{run_name}/value_curves.npz`"""
+    log_frequency: int = 100
+    """write losses to TensorBoard every this many steps (the only host synchronisations)"""
+    checkpoint_frequency: int = 0
+    """write a checkpoint to resume from every this many steps (0: never)"""
+    resume: str | None = None
+    """continue training from this checkpoint (the other algorithm flags must match it)"""
+    evaluate_checkpoint: str | None = None
+    """only evaluate this saved model (--save-model) for --eval-episodes episodes, then exit"""
+    runs_dir: str = "runs"
+    """folder of the run folders"""
+    torch_threads: int = 0
+    """number of torch CPU threads (0: torch's default)"""
+    progress: bool = True
+    """show a progress bar with steps, SPS and the latest evaluation return"""
+
+
+# Flags that may differ between a checkpoint and the run that resumes it.
+RUN_CONTROL_FIELDS = {"total_timesteps", "resume", "checkpoint_frequency", "track", "wandb_project_name",
+                      "wandb_entity", "progress", "evaluate_checkpoint", "torch_threads", "cuda"}
+
+
+# Every numeric flag and what it must be, checked before anything is built (a test walks them all).
+NUMERIC_RULES = {
+    "seed": (non_negative, "a non-negative integer (numpy seeds must be)"),
+    "total_timesteps": (positive, "positive"),
+    "buffer_size": (positive, "positive"),
+    "gamma": (lambda x: 0 <= x <= 1, "in [0, 1]"),
+    "tau": (lambda x: 0 < x <= 1, "in (0, 1]"),
+    "batch_size": (positive, "positive"),
+    "learning_starts": (non_negative, "non-negative"),
+    "policy_lr": (positive, "positive"),
+    "q_lr": (positive, "positive"),
+    "policy_frequency": (positive, "positive"),
+    "target_network_frequency": (positive, "positive"),
+    "alpha": (lambda x: math.isfinite(x) and x >= 0, "a finite non-negative number"),
+    "hidden_dim": (positive, "positive"),
+    "hypothesis_dim": (positive, "positive"),
+    "hypothesis_hidden_dim": (positive, "positive"),
+    "hypothesis_learning_rate": (positive, "positive"),
+    "h0_learning_rate": (positive, "positive"),
+    "delta_mem": (positive, "positive"),
+    "mini_batch_size": (positive, "positive"),
+    "sigma": (lambda x: math.isfinite(x) and x >= 0, "a finite non-negative number"),
+    "hypothesis_noise_scale": (lambda x: math.isfinite(x) and x >= 0, "a finite non-negative number"),
+    "eval_frequency": (positive, "positive"),
+    "eval_episodes": (positive, "positive"),
+    "log_frequency": (positive, "positive"),
+    "checkpoint_frequency": (non_negative, "non-negative (0: no checkpoints)"),
+    "torch_threads": (non_negative, "non-negative (0: torch's default)"),
+}
+
+
+def check_args(args: Args) -> None:
+    check_ranges(args, NUMERIC_RULES)
+    if args.learning_starts < args.batch_size:
+        raise ConfigError(f"--learning-starts ({args.learning_starts}) must be at least --batch-size "
+                          f"({args.batch_size}): the first update samples a full batch.")
+    if args.buffer_size < args.batch_size:
+        raise ConfigError(f"--buffer-size ({args.buffer_size}) must be at least --batch-size ({args.batch_size}).")
+    if args.hypothesis:
+        b_mini = mini_batch_size(args)
+        if not 1 <= b_mini <= args.batch_size:
+            raise ConfigError(f"--mini-batch-size must be in [1, --batch-size = {args.batch_size}], got {b_mini}.")
+        if args.batch_size < 3:
+            raise ConfigError("--batch-size must be at least 3 with hypotheses (the weak model splits the batch).")
+    if args.env_id not in gym.registry:
+        raise ConfigError(f"unknown environment id {args.env_id!r}: pick a registered id such as "
+                          "'Hopper-v4' or 'MultiNormEnv-v0' (see gymnasium.registry).")
+    for name in ("bias_scheme", "save_value_curves"):
+        if getattr(args, name) and gym.spec(args.env_id).entry_point != "envs.multinorm:MultiNormEnv":
+            raise ConfigError(f"{flag(name)} only applies to MultiNormEnv-v0, not {args.env_id!r}.")
+    if args.capture_video:
+        try:
+            import moviepy  # noqa: F401
+        except ImportError:
+            raise ConfigError("--capture-video needs moviepy: pip install 'cleanrl-alh[video]'.") from None
+
+
+def mini_batch_size(args: Args) -> int:
+    return args.batch_size // 2 if args.mini_batch_size is None else args.mini_batch_size
+
+
+def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
+             reset_hypothesis=True):
+    def thunk():
+        kwargs = dict(env_kwargs or {})
+        if capture_video and idx == 0:
+            kwargs["render_mode"] = "rgb_array"
+        env = gym.make(env_id, **kwargs)
+        if capture_video and idx == 0:
+            env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
+        env = gym.wrappers.RecordEpisodeStatistics(env)
+        if model is not None:
+            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis)
+        env.action_space.seed(seed)
+        return env
+
+    return thunk
+
+
+# ALGO LOGIC: initialize agent here:
+class SoftQNetwork(nn.Module):
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)
+        self.fc2 = nn.Linear(hidden_dim, hidden_dim)
+        self.fc3 = nn.Linear(hidden_dim, 1)
+
+    def forward(self, x, a, h=None):
+        x = torch.cat([x, a] if h is None else [x, h, a], 1)
+        x = F.relu(self.fc1(x))
+        x = F.relu(self.fc2(x))
+        return self.fc3(x)
+
+
+LOG_STD_MAX = 2
+LOG_STD_MIN = -5
+LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
+
+
+class Actor(nn.Module):
+    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256):
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)
+        self.fc2 = nn.Linear(hidden_dim, hidden_dim)
+        self.fc_mean = nn.Linear(hidden_dim, action_space.shape[0])
+        self.fc_logstd = nn.Linear(hidden_dim, action_space.shape[0])
+        # action rescaling
+        self.register_buffer("action_scale", torch.tensor((action_space.high - action_space.low) / 2.0,
+                                                          dtype=torch.float32))
+        self.register_buffer("action_bias", torch.tensor((action_space.high + action_space.low) / 2.0,
+                                                         dtype=torch.float32))
+
+    def forward(self, x, h=None):
+        x = x if h is None else torch.cat([x, h], 1)
+        x = F.relu(self.fc1(x))
+        x = F.relu(self.fc2(x))
+        mean = self.fc_mean(x)
+        log_std = torch.tanh(self.fc_logstd(x))
+        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (log_std + 1)  # From SpinUp / Denis Yarats
+        return mean, log_std
+
+    def get_action(self, x, h=None):
+        """A reparameterised sample of the tanh-squashed Gaussian policy and its log-probability."""
+        mean, log_std = self(x, h)
+        noise = torch.randn_like(mean)
+        x_t = mean + log_std.exp() * noise  # for reparameterization trick (mean + std * N(0,1))
+        y_t = torch.tanh(x_t)
+        action = y_t * self.action_scale + self.action_bias
+        # Normal(mean, std).log_prob(x_t) written out: torch.distributions validates its arguments, and that
+        # check waits for the device at every call.
+        log_prob = -0.5 * noise.pow(2) - log_std - LOG_SQRT_2PI
+        # Enforcing Action Bound
+        log_prob = log_prob - torch.log(self.action_scale * (1 - y_t.pow(2)) + 1e-6)
+        return action, log_prob.sum(1, keepdim=True)
+
+    def deterministic_action(self, x, h=None):
+        """tanh of the mean, rescaled: the evaluation action (it draws no random numbers)."""
+        mean, _ = self(x, h)
+        return torch.tanh(mean) * self.action_scale + self.action_bias
+
+
+def soft_q_target(data, h, actor, qf1_target, qf2_target, alpha, gamma):
+    """r + (1 - d) gamma (min Q_targ(s', a') - alpha log pi(a'|s')) with a' ~ pi(.|s'); ``h``, the hypotheses
+    of the batch's samples, serves s' as it serves s."""
+    with torch.no_grad():
+        next_state_actions, next_state_log_pi = actor.get_action(data["next_obs"], h)
+        qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h)
+        qf2_next_target = qf2_target(data["next_obs"], next_state_actions, h)
+        min_qf_next_target = torch.min(qf1_next_target, qf2_next_target) - alpha * next_state_log_pi
+        return data["rewards"] + (1 - data["dones"]) * gamma * min_qf_next_target
+
+
+def policy_loss(actor, qf1, qf2, s, h, alpha):
+    """mean(alpha log pi(a|s) - min(Q1, Q2)(s, a)) with a ~ pi(.|s), reparameterised."""
+    pi, log_pi = actor.get_action(s, h)
+    min_qf_pi = torch.min(qf1(s, pi, h), qf2(s, pi, h))
+    return ((alpha * log_pi) - min_qf_pi).mean()
+
+
+def temperature_loss(actor, log_alpha, s, h, target_entropy):
+    """mean(-alpha (log pi(a|s) + target entropy)) with a fresh a ~ pi(.|s); only log_alpha gets a gradient."""
+    with torch.no_grad():
+        _, log_pi = actor.get_action(s, h)
+    return (-log_alpha.exp() * (log_pi + target_entropy)).mean()
+
+
+class ReplayBuffer:
+    """Preallocated tensors on the training device: adding and sampling never allocate on the host.
+    It stores raw states; the hypotheses for training come from localization."""
+
+    def __init__(self, capacity, obs_dim, action_dim, device):
+        self.capacity, self.pos, self.size = capacity, 0, 0
+        self.data = {name: torch.zeros((capacity, dim), dtype=torch.float32, device=device)
+                     for name, dim in [("obs", obs_dim), ("next_obs", obs_dim), ("actions", action_dim),
+                                       ("rewards", 1), ("dones", 1)]}
+
+    def add(self, **rows):
+        n = len(rows["obs"])
+        idx = (self.pos + np.arange(n)) % self.capacity
+        for name, value in rows.items():
+            self.data[name][idx] = torch.as_tensor(np.asarray(value, np.float32).reshape(n, -1),
+                                                   device=self.data[name].device)
+        self.pos = (self.pos + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size):
+        idx = torch.randint(self.size, (batch_size,), device=self.data["obs"].device)
+        return {name: tensor[idx] for name, tensor in self.data.items()}
+
+    def state_dict(self):
+        return {"pos": self.pos, "size": self.size,
+                # clone: saving a view of the preallocated tensors would write all of their storage
+                "data": {name: tensor[: self.size].clone().cpu() for name, tensor in self.data.items()}}
+
+    def load_state_dict(self, state):
+        self.pos, self.size = state["pos"], state["size"]
+        for name, tensor in state["data"].items():
+            self.data[name][: self.size] = tensor.to(self.data[name].device)
+
+
+def evaluate(actor, model, args, device, eval_seed, capture_states=False):
+    """Deterministic episodes (tanh of the policy's mean) from a fresh env; h' starts at the live h_0 in every
+    episode (in the first one only with --authors-rollout) and adapts after each step unless --no-adaptation.
+    Returns (returns, visited states, last h')."""
+    env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,
+                   reset_hypothesis=not args.authors_rollout)()
+    obs_dim = env.unwrapped.observation_space.shape[0]
+    # Under the bias scheme only training starts in U(200, 260); evaluation starts from U(0, 600).
+    options = {"init_range": (0.0, 600.0)} if args.bias_scheme else None
+    returns, states, last_h = [], [], None
+    actor.eval()
+    for episode in range(args.eval_episodes):
+        obs, _ = env.reset(seed=eval_seed + episode, options=options)
+        done, episode_return, episode_states = False, 0.0, [obs[:obs_dim]]
+        while not done:
+            with torch.no_grad():
+                o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
+                h = o[:, obs_dim:] if model is not None else None
+                action = actor.deterministic_action(o[:, :obs_dim], h)[0].cpu().numpy()
+            obs, reward, terminated, truncated, _ = env.step(action)
+            episode_return += float(reward)
+            episode_states.append(obs[:obs_dim])
+            done = terminated or truncated
+        returns.append(episode_return)
+        states.append(np.stack(episode_states) if capture_states else None)
+        if model is not None:
+            last_h = obs[obs_dim:].copy()
+    actor.train()
+    env.close()
+    return returns, states, last_h
+
+
+def twin_q_min(qf1, qf2, h, device):
+    """min(Q1, Q2)(s, a, h) as a function of numpy states and actions, without gradients (what the value
+    curve reads); ``h``: one hypothesis given to every row, or None."""
+    def q(s, a):
+        with torch.no_grad():
+            s, a = (torch.as_tensor(x, dtype=torch.float32, device=device) for x in (s, a))
+            hs = None if h is None else h.to(device).reshape(1, -1).expand(len(s), -1)
+            return torch.min(qf1(s, a, hs), qf2(s, a, hs)).cpu().numpy()
+    return q
+
+
+def build_agent(args, envs, device):
+    obs_dim = envs.single_observation_space.shape[0]
+    action_space = envs.single_action_space
+    if args.hypothesis:
+        obs_dim -= args.hypothesis_dim
+    h_dim = args.hypothesis_dim if args.hypothesis else 0
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)
+    qf1 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
+    qf2 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
+    return actor, qf1, qf2
+
+
+def check_env_spaces(env_id, env_kwargs):
+    try:
+        probe = gym.make(env_id, **env_kwargs)
+    except Exception as e:
+        raise ConfigError(f"cannot make environment {env_id!r}: {e}") from None
+    obs_space, act_space = probe.observation_space, probe.action_space
+    probe.close()
+    if not isinstance(act_space, gym.spaces.Box):
+        raise ConfigError(f"{env_id} has a {type(act_space).__name__} action space; SAC needs a continuous "
+                          "(Box) action space.")
+    if not (isinstance(obs_space, gym.spaces.Box) and len(obs_space.shape) == 1):
+        raise ConfigError(f"{env_id} has observation space {obs_space}; this script needs a flat Box.")
+    return obs_space.shape[0], act_space
+
+
+def main(args: Args):
+    check_args(args)
+    resume = None
+    if args.resume:
+        resume = load_checkpoint(args.resume, "sac_alh", required=("args", "actor", "step", "envs"), trusted=True)
+    if resume is not None:
+        check_same_flags(args, resume["args"], RUN_CONTROL_FIELDS)
+        run_name = resume["run_name"]
+    else:
+        run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    run_dir = os.path.join(args.runs_dir, run_name)
+    env_kwargs = {"init_range": (200.0, 260.0)} if args.bias_scheme else {}
+    obs_dim, action_space = check_env_spaces(args.env_id, env_kwargs)
+
+    if args.track:
+        try:
+            import wandb
+        except ImportError:
+            raise ConfigError("--track needs wandb: pip install 'cleanrl-alh[tracking]'.") from None
+        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
+                   config=vars(args), name=run_name, monitor_gym=True, save_code=True)
+    writer = open_writer(run_dir, args, resumed_step=None if resume is None else resume["step"])
+
+    # TRY NOT TO MODIFY: seeding
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    torch.backends.cudnn.deterministic = args.torch_deterministic
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
+
+    model = None
+    if args.hypothesis:
+        model = HypothesisModel(obs_dim, action_space.shape[0],
+                                hypothesis_dim=args.hypothesis_dim, hidden_dim=args.hypothesis_hidden_dim,
+                                learning_rate=args.hypothesis_learning_rate, h0_learning_rate=args.h0_learning_rate,
+                                sigma=args.sigma, noise_scale=args.hypothesis_noise_scale,
+                                distance=args.hypothesis_distance, fused=fused).to(device)
+
+    # env setup: SAME_STEP autoreset, so that every step is one real transition and the true final
+    # observation of an episode arrives in infos["final_obs"].
+    envs = gym.vector.SyncVectorEnv(
+        [make_env(args.env_id, args.seed, 0, args.capture_video, run_dir, model, args.adaptive, env_kwargs)],
+        autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+    )
+
+    actor, qf1, qf2 = build_agent(args, envs, device)
+    qf1_target, qf2_target = build_agent(args, envs, device)[1:]
+    qf1_target.load_state_dict(qf1.state_dict())
+    qf2_target.load_state_dict(qf2.state_dict())
+    critic_params = list(qf1.parameters()) + list(qf2.parameters())
+    actor_params = list(actor.parameters())
+    if model is not None and not args.detach:
+        # no-detach ablation: actor and critic losses also train the encoder M.
+        critic_params += list(model.encoder.parameters())
+        actor_params += list(model.encoder.parameters())
+    q_optimizer = torch.optim.Adam(critic_params, lr=args.q_lr, fused=fused)
+    actor_optimizer = torch.optim.Adam(actor_params, lr=args.policy_lr, fused=fused)
+    online = list(qf1.parameters()) + list(qf2.parameters())
+    targets = list(qf1_target.parameters()) + list(qf2_target.parameters())
+
+    # Automatic entropy tuning. alpha stays a tensor on the device: CleanRL's alpha.item() after every
+    # alpha step would wait for the device.
+    if args.autotune:
+        target_entropy = -float(np.prod(envs.single_action_space.shape))
+        log_alpha = torch.zeros(1, requires_grad=True, device=device)
+        alpha = log_alpha.detach().exp()
+        a_optimizer = torch.optim.Adam([log_alpha], lr=args.q_lr, fused=fused)
+    else:
+        alpha = torch.full((1,), args.alpha, device=device)
+
+    rb = ReplayBuffer(args.buffer_size, obs_dim, envs.single_action_space.shape[0], device)
+    b_mini = mini_batch_size(args)
+    eval_rows, eval_states, value_curves, last_eval_h = [], {}, {}, None
+    start_step = 0
+
+    if resume is not None:
+        for net, key in [(actor, "actor"), (qf1, "qf1"), (qf2, "qf2"), (qf1_target, "qf1_target"),
+                         (qf2_target, "qf2_target"), (q_optimizer, "q_optimizer"),
+                         (actor_optimizer, "actor_optimizer")]:
+            net.load_state_dict(resume[key])
+        if args.autotune:
+            with torch.no_grad():
+                log_alpha.copy_(resume["log_alpha"])
+            a_optimizer.load_state_dict(resume["a_optimizer"])
+            alpha = log_alpha.detach().exp()
+        if model is not None:
+            model.load_state_dict(resume["hypothesis_model"])
+        rb.load_state_dict(resume["replay_buffer"])
+        envs.close()
+        envs = restore_envs(resume["envs"], model)
+        obs = resume["obs"]
+        eval_rows, eval_states, last_eval_h = resume["eval_rows"], resume["eval_states"], resume["last_eval_h"]
+        value_curves = resume["value_curves"]
+        start_step = resume["step"]
+        set_rng_state(resume["rng"], device)
+    else:
+        # TRY NOT TO MODIFY: start the game
+        obs, _ = envs.reset(seed=args.seed)
+
+    def agent_state():
+        state = {"script": "sac_alh", "args": asdict(args), "run_name": run_name,
+                 "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
+                 "qf1_target": qf1_target.state_dict(), "qf2_target": qf2_target.state_dict(),
+                 "last_eval_h": last_eval_h}
+        if args.autotune:
+            state["log_alpha"] = log_alpha.detach().cpu()
+        if model is not None:
+            state["hypothesis_model"] = model.state_dict()
+        return state
+
+    progress = tqdm(total=args.total_timesteps, initial=start_step, disable=not args.progress,
+                    dynamic_ncols=True, file=sys.stdout)
+    losses, hyp_losses = {}, {}
+    start_time, sps_start_step = time.time(), start_step
+    for global_step in range(start_step, args.total_timesteps):
+        # ALGO LOGIC: put action logic here
+        if global_step < args.learning_starts:
+            if args.bias_scheme:
+                actions = np.zeros((envs.num_envs, *envs.single_action_space.shape), dtype=np.float32)
+            else:
+                actions = np.array([envs.single_action_space.sample() for _ in range(envs.num_envs)])
+        else:
+            # Sampled from the policy, also under the bias scheme: SAC's exploration is its policy's entropy,
+            # and there is no separate exploration noise to switch off as TD3 does.
+            with torch.no_grad():
+                o = torch.as_tensor(obs, dtype=torch.float32, device=device)
+                h = None
+                if model is not None:
+                    # ALH-a acts on the adaptive h' of the observation; ALH-g on the live h_0, or with
+                    # --authors-rollout on the stale h' that the last evaluation left.
+                    if args.adaptive:
+                        h = o[:, obs_dim:]
+                    elif args.authors_rollout and last_eval_h is not None:
+                        h = last_eval_h.to(device).expand(len(o), -1)
+                    else:
+                        h = model.h0.detach().expand(len(o), -1)
+                actions, _ = actor.get_action(o[:, :obs_dim], h)
+                actions = actions.cpu().numpy()
+
+        # TRY NOT TO MODIFY: execute the game and log data.
+        next_obs, rewards, terminations, truncations, infos = envs.step(actions)
+        if "final_info" in infos:
+            final = infos["final_info"]
+            for i in np.flatnonzero(final.get("_episode", [])):
+                writer.add_scalar("charts/episodic_return", final["episode"]["r"][i], global_step)
+                writer.add_scalar("charts/episodic_length", final["episode"]["l"][i], global_step)
+
+        # TRY NOT TO MODIFY: save data to replay buffer; the true final observation on episode end
+        real_next_obs = next_obs.copy()
+        for i in np.flatnonzero(infos.get("_final_obs", [])):
+            real_next_obs[i] = infos["final_obs"][i]
+        dones = terminations | truncations if args.truncation_as_terminal else terminations
+        rb.add(obs=obs[:, :obs_dim], next_obs=real_next_obs[:, :obs_dim], actions=actions, rewards=rewards,
+               dones=dones)
+        obs = next_obs
+
+        # ALGO LOGIC: training.
+        if global_step >= args.learning_starts:
+            data = rb.sample(args.batch_size)
+            s, a, r = data["obs"], data["actions"], data["rewards"]
+            h = None
+            if model is not None:
+                if global_step % args.delta_mem == 0:
+                    hyp_losses = model.weak_model_update(s, a, r)
+                indices = model.localization_indices(args.batch_size, b_mini)
+                h = model.localized(s, a, r, b_mini, indices, detach=args.detach, localization=args.localization)
+            # the same h'_i serves s_i and s'_i
+            next_q_value = soft_q_target(data, None if h is None else h.detach(), actor, qf1_target, qf2_target,
+                                         alpha, args.gamma)
+
+            qf1_a_values = qf1(s, a, h)
+            qf2_a_values = qf2(s, a, h)
+            qf1_loss = F.mse_loss(qf1_a_values, next_q_value)
+            qf2_loss = F.mse_loss(qf2_a_values, next_q_value)
+            qf_loss = qf1_loss + qf2_loss
+
+            # optimize the model
+            q_optimizer.zero_grad()
+            qf_loss.backward()
+            q_optimizer.step()
+
+            if global_step % args.policy_frequency == 0:  # TD 3 Delayed update support
+                # the actor steps need no gradient for the critics' weights: skip computing it
+                qf1.requires_grad_(False)
+                qf2.requires_grad_(False)
+                for _ in range(args.policy_frequency):  # compensate for the delay by doing 'policy_frequency' steps
+                    if model is not None and not args.detach:
+                        # the last step changed M in place: rebuild h' (same multisets) for this actor step
+                        h = model.localized(s, a, r, b_mini, indices, detach=False, localization=args.localization)
+                    actor_loss = policy_loss(actor, qf1, qf2, s, h, alpha)
+                    actor_optimizer.zero_grad()
+                    actor_loss.backward()
+                    actor_optimizer.step()
+
+                    if args.autotune:
+                        alpha_loss = temperature_loss(actor, log_alpha, s, h, target_entropy)
+                        a_optimizer.zero_grad()
+                        alpha_loss.backward()
+                        a_optimizer.step()
+                        alpha = log_alpha.detach().exp()
+                        losses["alpha_loss"] = alpha_loss.detach()
+                qf1.requires_grad_(True)
+                qf2.requires_grad_(True)
+                losses["actor_loss"] = actor_loss.detach()
+
+            # update the target networks
+            if global_step % args.target_network_frequency == 0:
+                with torch.no_grad():
+                    torch._foreach_lerp_(targets, online, args.tau)
+
+            losses.update(qf1_loss=qf1_loss.detach(), qf2_loss=qf2_loss.detach(), qf_loss=qf_loss.detach() / 2.0)
+            if (global_step + 1) % args.log_frequency == 0:
+                check_finite({**losses, **hyp_losses}, global_step, run_dir)
+                writer.add_scalar("losses/qf1_values", qf1_a_values.mean().item(), global_step)
+                writer.add_scalar("losses/qf2_values", qf2_a_values.mean().item(), global_step)
+                writer.add_scalar("losses/alpha", alpha.item(), global_step)
+                for name, value in losses.items():
+                    writer.add_scalar(f"losses/{name}", value.item(), global_step)
+                for name, value in hyp_losses.items():
+                    writer.add_scalar(f"hypothesis/{name}", value.item(), global_step)
+
+        if (global_step + 1) % args.log_frequency == 0:
+            sps = int((global_step + 1 - sps_start_step) / (time.time() - start_time))
+            writer.add_scalar("charts/SPS", sps, global_step)
+            progress.set_postfix(SPS=sps, eval=f"{np.mean(eval_rows[-1]['returns']):.2f}" if eval_rows else "-")
+            progress.update(args.log_frequency)
+
+        if (global_step + 1) % args.eval_frequency == 0:
+            step = global_step + 1
+            returns, states, last_h = evaluate(actor, model, args, device, args.seed + 100_000 + step,
+                                               args.save_eval_states)
+            if last_h is not None:  # a tensor: the saved model holds tensors only (weights_only=True loads it)
+                last_eval_h = torch.as_tensor(last_h)
+            eval_rows.append({"step": step, "returns": returns})
+            writer.add_scalar("eval/episodic_return", np.mean(returns), global_step)
+            writer.add_scalar("eval/episodic_return_std", np.std(returns), global_step)
+            write_eval_csv(os.path.join(run_dir, "eval.csv"), eval_rows)
+            if args.save_eval_states:
+                eval_states[step] = states
+                write_npz(os.path.join(run_dir, "eval_states.npz"),
+                          {f"step{k}_episode{i}": v for k, eps in eval_states.items() for i, v in enumerate(eps)})
+            if args.save_value_curves:  # reads the critics only: no random numbers, nothing else changes
+                value_curves[step] = value_curve(twin_q_min(qf1, qf2, last_eval_h, device))
+                write_value_curves(os.path.join(run_dir, "value_curves.npz"), VALUE_GRID, value_curves)
+            progress.write(f"step={step} eval_return={np.mean(returns):.2f} +- {np.std(returns):.2f}")
+
+        if args.checkpoint_frequency and (global_step + 1) % args.checkpoint_frequency == 0:
+            if losses:
+                check_finite({**losses, **hyp_losses}, global_step, run_dir)
+            ckpt = agent_state()
+            ckpt.update(step=global_step + 1, q_optimizer=q_optimizer.state_dict(),
+                        actor_optimizer=actor_optimizer.state_dict(), replay_buffer=rb.state_dict(),
+                        envs=snapshot_envs(envs), obs=obs,
+                        eval_rows=eval_rows, eval_states=eval_states, value_curves=value_curves,
+                        rng=rng_state(device))
+            if args.autotune:
+                ckpt["a_optimizer"] = a_optimizer.state_dict()
+            save_atomically(ckpt, os.path.join(run_dir, "checkpoint.pt"))
+    progress.close()
+
+    if args.save_model:
+        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
+        save_atomically(agent_state(), model_path)
+        print(f"model saved to {model_path}")
+
+    envs.close()
+    writer.close()
+    return eval_rows
+
+
+def evaluate_checkpoint(args: Args):
+    """Load a saved model (tensors only, weights_only=True) and report mean and std return over --eval-episodes."""
+    ckpt = load_checkpoint(args.evaluate_checkpoint, "sac_alh")
+    saved = Args(**{**ckpt["args"], "eval_episodes": args.eval_episodes, "adaptation": args.adaptation,
+                    "seed": args.seed, "evaluate_checkpoint": args.evaluate_checkpoint})
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    env_kwargs = {"init_range": (200.0, 260.0)} if saved.bias_scheme else {}
+    obs_dim, action_space = check_env_spaces(saved.env_id, env_kwargs)
+    h_dim = saved.hypothesis_dim if saved.hypothesis else 0
+    actor = Actor(obs_dim, action_space, h_dim, saved.hidden_dim).to(device)
+    actor.load_state_dict(ckpt["actor"])
+    model = None
+    if saved.hypothesis:
+        model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=saved.hypothesis_dim,
+                                hidden_dim=saved.hypothesis_hidden_dim).to(device)
+        model.load_state_dict(ckpt["hypothesis_model"])
+    returns, _, _ = evaluate(actor, model, saved, device, args.seed + 200_000)
+    mode = "no hypothesis" if model is None else ("adaptive h'" if saved.adaptation else "fixed h_0")
+    print(f"{args.evaluate_checkpoint}: {saved.env_id}, {len(returns)} episodes, {mode}: "
+          f"mean return {np.mean(returns):.2f} +- {np.std(returns):.2f}")
+    return returns
+
+
+if __name__ == "__main__":
+    cli_args = tyro.cli(Args)
+    try:
+        if cli_args.evaluate_checkpoint:
+            evaluate_checkpoint(cli_args)
+        else:
+            main(cli_args)
+    except (ConfigError, FloatingPointError) as error:
+        raise SystemExit(f"sac_alh.py: error: {error}") from None
