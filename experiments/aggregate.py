@@ -47,7 +47,7 @@ import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments.authors_runs import SOURCE, mujoco_runs, offline_runs, task  # noqa: E402
+from experiments.authors_runs import PAPER_STEPS, SOURCE, mujoco_runs, offline_runs, task  # noqa: E402
 from experiments.sweep import (  # noqa: E402  (one list of offline methods and datasets, the sweep's)
     D4RL_QUALITIES,
     OFFLINE_ABLATIONS,
@@ -275,10 +275,10 @@ def plot_curves(runs, variants: list[str], path: Path, title: str, xlabel: str =
         ax.legend(fontsize=7)
     for ax in list(axes.flat)[len(envs):]:
         ax.axis("off")
-    band = "half a std over seeds; legend: number of seeds"
+    heading = f"{title} (band: half a std over seeds; legend: number of seeds)"
     if authors:
-        band += f"; dashed: the authors' runs ({SOURCE}), mean and 95% interval"
-    fig.suptitle(f"{title} (band: {band})", fontsize=9 if authors else None)
+        heading += f"\ndashed: the authors' runs ({SOURCE}), mean and 95% interval over their seeds"
+    fig.suptitle(heading, fontsize=9 if authors else None)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -623,6 +623,7 @@ def plot_offline_beside_authors(runs, authors, methods: list[str], path: Path) -
 PAPER_TASKS = ["HalfCheetah-v3", "Hopper-v3", "Walker2d-v3", "Ant-v3", "Humanoid-v3", "Reacher-v2",
                "InvertedDoublePendulum-v2", "InvertedPendulum-v2"]
 PAPER_TABLE1 = ["td3-alh-a", "td3-alh-g", "td3-plain", "mbpo", "ddpg-plain", "ppo"]  # the paper's column order
+ALH_PAIRS = [(agent, mode) for agent in ("td3", "ddpg") for mode in ("alh-g", "alh-a")]
 TABLE1_LABELS = {"td3-alh-a": "ALH-a", "td3-alh-g": "ALH-g", "td3-plain": "TD3", "mbpo": "MBPO", "ddpg-plain": "DDPG",
                  "ppo": "PPO", "ddpg-alh-a": "DDPG ALH-a", "ddpg-alh-g": "DDPG ALH-g"}
 # The paper's Table 4 as printed: (aggregate, setting) -> (ALH+BC, ALH) percent; its Max row is not what the
@@ -645,6 +646,15 @@ def authors_report() -> str:
     lines += ["", *table1_lines(online, ["ddpg-alh-a", "ddpg-alh-g", "ddpg-plain"],
                                 "Table 1, DDPG with ALH (in their files, not in the paper; normalised among these "
                                 "three)", TABLE1_LABELS.get)]
+    lines += ["", "## ALH minus the plain agent at 1M steps, per task (their seeds)", "",
+              "| task | " + " | ".join(f"{a}-{m} - {a}-plain" for a, m in ALH_PAIRS) + " |", "|---|---|---|---|---|"]
+    for env, per in online.items():
+        cells = [difference_cell(values_at(per[f"{a}-{m}"], PAPER_STEPS), values_at(per[f"{a}-plain"], PAPER_STEPS))
+                 for a, m in ALH_PAIRS]
+        lines.append(f"| {env} | " + " | ".join(cells) + " |")
+    lines += ["", "Mean final return of the ALH variant minus the plain agent's, 10 seeds each, with a 95% "
+                  "percentile-bootstrap interval (each group's seeds resampled on their own); an interval that "
+                  "holds 0 does not tell the two apart."]
     lines += table2_lines(online, "HalfCheetah-v3", "td3")
     lines += ["", *table3_lines(offline, "D4RL-normalised score (5 seeds, 1M gradient steps)", True, paper_row=False)]
     lines += table4_lines(offline, "D4RL-normalised score, the five halfcheetah datasets")
