@@ -18,7 +18,7 @@ NORM_EPS = 0.03
 
 def normalize(x: torch.Tensor, eps: float = NORM_EPS) -> torch.Tensor:
     """x / max(|x|, eps) along the last dimension: the 'norm' of Eq. 6 as the authors wrote it."""
-    return x / x.norm(dim=-1, keepdim=True).clamp_min(eps)
+    return x / torch.linalg.vector_norm(x, dim=-1, keepdim=True).clamp_min(eps)
 
 
 def _mlp(d_in: int, hidden: int, d_out: int) -> nn.Sequential:
@@ -114,7 +114,13 @@ class HypothesisModel(nn.Module):
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """Unit embeddings normalize(M_elem(x)) of tuples x of shape (..., input_dim)."""
-        return normalize(self.encoder(x), self.norm_eps)
+        if x.dim() > 1:
+            return normalize(self.encoder(x), self.norm_eps)
+        # One tuple, as in adaptive rollout at every env step: matrix-vector products cost half the
+        # per-call overhead of the modules' batched path.
+        for layer in self.encoder:
+            x = torch.addmv(layer.bias, layer.weight, x) if isinstance(layer, nn.Linear) else layer(x)
+        return normalize(x, self.norm_eps)
 
     def set_hypothesis(self, x: torch.Tensor) -> torch.Tensor:
         """M(o): mean of the unit embeddings over the set dimension -2 (not re-normalised).
@@ -149,8 +155,8 @@ class HypothesisModel(nn.Module):
         """Localized hypotheses h'_i = M(o_i) of a batch (Sec. 3.2), shape (B, d_H).
 
         The B rows are embedded once; each h'_i is then the mean of the embeddings at the
-        indices of o_i, computed as (count matrix @ embeddings) / B_mini. This equals running M
-        on every multiset (B x B_mini encoder rows, the authors' code) at 1/B_mini of the cost.
+        indices of o_i. This equals running M on every multiset (B x B_mini encoder rows, the
+        authors' code) at 1/B_mini of the cost.
 
         Args:
             mini_batch_size: B_mini, the size of each multiset.
@@ -166,23 +172,34 @@ class HypothesisModel(nn.Module):
                 return embeddings.mean(dim=0, keepdim=True).expand(x.shape[0], -1)
             if indices is None:
                 indices = self.localization_indices(x.shape[0], mini_batch_size)
-            counts = torch.zeros(x.shape[0], x.shape[0], device=x.device, dtype=embeddings.dtype)
-            counts.scatter_add_(1, indices, torch.ones_like(indices, dtype=embeddings.dtype))
-            return counts @ embeddings / indices.shape[1]
+            # One gather-and-sum kernel: no B x B count matrix to fill and multiply.
+            return F.embedding_bag(indices, embeddings, mode="sum") / indices.shape[1]
 
     # ----------------------------------------------------------------------------------------
     # Weak-model learning
     def reconstruction_distance(self, x: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
-        """D(o, h): error of phi recovering x from x + noise and h (Eq. 4).
+        """D(o, h): error of phi recovering x from x + noise and one hypothesis h (Eq. 4).
 
         The noise is Gaussian with std noise_scale x (max - min) of each dimension within o.
         """
         spread = x.amax(dim=0) - x.amin(dim=0)
         noisy = x + torch.randn_like(x) * (self.noise_scale * spread)
-        recovered = self.denoiser(torch.cat([noisy, h.expand(x.shape[0], -1)], dim=-1))
+        recovered = self.denoise(noisy, h)
         if self.distance == "mse":
             return F.mse_loss(recovered, x)
         return (recovered - x).norm(dim=-1).mean()
+
+    def denoise(self, noisy: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """phi([noisy, h]) with the same h (d_H values) for every row of ``noisy``.
+
+        h's part of phi's first layer is the same for every row: it is folded into that layer's
+        bias, so [noisy, h] is never built and its h columns never multiplied B times."""
+        first = self.denoiser[0]
+        weight_x, weight_h = first.weight.split([self.input_dim, self.hypothesis_dim], dim=1)
+        out = F.linear(noisy, weight_x, torch.addmv(first.bias, weight_h, h.reshape(-1)))
+        for layer in self.denoiser[1:]:
+            out = layer(out)
+        return out
 
     def weak_model_update(self, s: torch.Tensor, a: torch.Tensor, r: torch.Tensor) -> dict[str, torch.Tensor]:
         """One weak-model step (Eq. 5) on the batch o = {(s, a, r)}, then one step of h_0.
@@ -202,8 +219,10 @@ class HypothesisModel(nn.Module):
             raise ValueError(f"weak_model_update needs a batch of at least 3 tuples, got {batch_size}.")
         # k is drawn on the CPU so that slicing needs no device synchronisation.
         k = int(torch.randint(1, batch_size - 1, (1,)))
-        h1 = self.set_hypothesis(x[:k])
-        h2 = normalize(self.set_hypothesis(x[k:]) + h1.detach(), self.norm_eps)
+        # M works on each tuple alone: one pass over o gives the unit embeddings of o1 and o2.
+        embeddings = self.encode(x)
+        h1 = embeddings[:k].mean(dim=0)
+        h2 = normalize(embeddings[k:].mean(dim=0) + h1.detach(), self.norm_eps)
         h0 = self.h0.detach()
         distance_h1 = self.reconstruction_distance(x[:k], h1)
         distance_h2 = self.reconstruction_distance(x, h2)

@@ -3,8 +3,9 @@
     python benchmarks/compile_speed.py                 # both shapes, 1000 timed updates each
     python benchmarks/compile_speed.py --updates 200 --shapes case-study
 
-The update is td3_alh.py's (its Actor and QNetwork classes, twin critics, target policy
-smoothing, the delayed actor step, fused Adam, soft target updates) with a hypothesis input of
+The update is TD3's as td3_alh.py does it (its Actor and QNetwork classes, the twin critics as two
+separate QNetworks rather than the script's stacked TwinQNetwork, target policy smoothing, the
+delayed actor step, fused Adam, soft target updates) with a hypothesis input of
 d_H = 64, on fixed random batches. 'compiled' wraps the critic loss and the actor loss, forward
 and backward, in torch.compile (inductor); the optimiser steps stay eager in both. Both variants
 start from the same weights and see the same batches and noise, so the table also reports how

@@ -3,9 +3,10 @@
     python benchmarks/localization_speed.py [--batch-size 256] [--mini-batch-size 128] [--repeats 50]
 
 Hopper-sized tuples (|s| = 11, |a| = 3, so d_in = 15), M 256 wide, d_H = 64. Both compute the
-same B hypotheses from the same index matrix: 'fast' embeds the B rows once and multiplies a BxB
-count matrix by the embeddings (HypothesisModel.localized); 'naive' runs the encoder on the B x
-B_mini rows of the multisets, as the authors' code did. The script checks that they agree.
+same B hypotheses from the same index matrix: 'fast' embeds the B rows once and averages the
+embeddings at each multiset's indices (HypothesisModel.localized, one embedding_bag gather);
+'naive' runs the encoder on the B x B_mini rows of the multisets, as the authors' code did. The
+script checks that they agree.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def main():
           f"max |fast - naive| = {error:.1e}")
     print("| method | ms per batch of hypotheses |")
     print("|---|---|")
-    print(f"| fast (B embeddings, count matrix) | {t_fast * 1e3:.2f} |")
+    print(f"| fast (B embeddings, gathered) | {t_fast * 1e3:.2f} |")
     print(f"| naive (encoder on B x B_mini rows) | {t_naive * 1e3:.2f} |")
     print(f"| speed-up | {t_naive / t_fast:.0f}x |")
 

@@ -25,6 +25,7 @@ from cleanrl_alh.run_files import (
     check_finite,
     check_ranges,
     check_same_flags,
+    flag,
     load_checkpoint,
     non_negative,
     open_writer,
@@ -36,7 +37,9 @@ from cleanrl_alh.run_files import (
     snapshot_envs,
     write_eval_csv,
     write_npz,
+    write_value_curves,
 )
+from envs import VALUE_GRID, value_curve
 
 
 @dataclass
@@ -129,6 +132,9 @@ class Args:
     """number of episodes of each evaluation"""
     save_eval_states: bool = False
     """store the states visited by evaluation episodes in `runs/{run_name}/eval_states.npz`"""
+    save_value_curves: bool = False
+    """MultiNormEnv only: at every evaluation, store the critic's value curve over s' in [0, 600] (the paper's
+    value monitoring; an ALH critic gets the h' that evaluation left) in `runs/{run_name}/value_curves.npz`"""
     log_frequency: int = 100
     """write losses to TensorBoard every this many steps (the only host synchronisations)"""
     checkpoint_frequency: int = 0
@@ -195,8 +201,9 @@ def check_args(args: Args) -> None:
     if args.env_id not in gym.registry:
         raise ConfigError(f"unknown environment id {args.env_id!r}: pick a registered id such as "
                           "'Hopper-v4' or 'MultiNormEnv-v0' (see gymnasium.registry).")
-    if args.bias_scheme and gym.spec(args.env_id).entry_point != "envs.multinorm:MultiNormEnv":
-        raise ConfigError(f"--bias-scheme only applies to MultiNormEnv-v0, not {args.env_id!r}.")
+    for name in ("bias_scheme", "save_value_curves"):
+        if getattr(args, name) and gym.spec(args.env_id).entry_point != "envs.multinorm:MultiNormEnv":
+            raise ConfigError(f"{flag(name)} only applies to MultiNormEnv-v0, not {args.env_id!r}.")
     if args.capture_video:
         try:
             import moviepy  # noqa: F401
@@ -262,37 +269,40 @@ class Actor(nn.Module):
 
 
 class ReplayBuffer:
-    """Preallocated tensors on the training device: adding and sampling never allocate on the host.
-    It stores raw states; the hypotheses for training come from localization."""
+    """Preallocated on the training device: adding and sampling never allocate on the host. It stores raw
+    states; the hypotheses for training come from localization. A row holds a whole transition, its fields
+    side by side, so that adding is one write and sampling one gather (the fields are views of it)."""
 
     def __init__(self, capacity, obs_dim, action_dim, device):
         self.capacity, self.pos, self.size = capacity, 0, 0
-        self.data = {name: torch.zeros((capacity, dim), dtype=torch.float32, device=device)
-                     for name, dim in [("obs", obs_dim), ("next_obs", obs_dim), ("actions", action_dim),
-                                       ("rewards", 1), ("dones", 1)]}
+        self.fields = {"obs": obs_dim, "actions": action_dim, "rewards": 1, "next_obs": obs_dim, "dones": 1}
+        self.columns, width = {}, 0
+        for name, dim in self.fields.items():
+            self.columns[name], width = slice(width, width + dim), width + dim
+        self.rows = torch.zeros((capacity, width), dtype=torch.float32, device=device)
 
     def add(self, **rows):
         n = len(rows["obs"])
         idx = (self.pos + np.arange(n)) % self.capacity
-        for name, value in rows.items():
-            self.data[name][idx] = torch.as_tensor(np.asarray(value, np.float32).reshape(n, -1),
-                                                   device=self.data[name].device)
+        row = np.concatenate([np.asarray(rows[name], np.float32).reshape(n, -1) for name in self.fields], axis=1)
+        self.rows[idx] = torch.as_tensor(row, device=self.rows.device)
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
     def sample(self, batch_size):
-        idx = torch.randint(self.size, (batch_size,), device=self.data["obs"].device)
-        return {name: tensor[idx] for name, tensor in self.data.items()}
+        idx = torch.randint(self.size, (batch_size,), device=self.rows.device)
+        batch = self.rows[idx]
+        return {name: batch[:, columns] for name, columns in self.columns.items()}
 
     def state_dict(self):
         return {"pos": self.pos, "size": self.size,
-                # clone: saving a view of the preallocated tensors would write all of their storage
-                "data": {name: tensor[: self.size].clone().cpu() for name, tensor in self.data.items()}}
+                # clone: a field's columns come out contiguous, without the rest of the preallocated rows
+                "data": {name: self.rows[: self.size, self.columns[name]].cpu().clone() for name in self.fields}}
 
     def load_state_dict(self, state):
         self.pos, self.size = state["pos"], state["size"]
         for name, tensor in state["data"].items():
-            self.data[name][: self.size] = tensor.to(self.data[name].device)
+            self.rows[: self.size, self.columns[name]] = tensor.to(self.rows.device)
 
 
 def evaluate(actor, model, args, device, eval_seed, capture_states=False):
@@ -325,6 +335,17 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False):
     actor.train()
     env.close()
     return returns, states, last_h
+
+
+def critic_values(qf, h, device):
+    """Q(s, a, h) as a function of numpy states and actions, without gradients (what the value curve reads);
+    ``h``: one hypothesis given to every row, or None."""
+    def q(s, a):
+        with torch.no_grad():
+            s, a = (torch.as_tensor(x, dtype=torch.float32, device=device) for x in (s, a))
+            hs = None if h is None else h.to(device).reshape(1, -1).expand(len(s), -1)
+            return qf(s, a, hs).cpu().numpy()
+    return q
 
 
 def build_agent(args, envs, device):
@@ -419,7 +440,7 @@ def main(args: Args):
 
     rb = ReplayBuffer(args.buffer_size, obs_dim, envs.single_action_space.shape[0], device)
     b_mini = mini_batch_size(args)
-    eval_rows, eval_states, last_eval_h = [], {}, None
+    eval_rows, eval_states, value_curves, last_eval_h = [], {}, {}, None
     start_step = 0
 
     if resume is not None:
@@ -433,6 +454,7 @@ def main(args: Args):
         envs = restore_envs(resume["envs"], model)
         obs = resume["obs"]
         eval_rows, eval_states, last_eval_h = resume["eval_rows"], resume["eval_states"], resume["last_eval_h"]
+        value_curves = resume.get("value_curves", {})
         start_step = resume["step"]
         set_rng_state(resume["rng"], device)
     else:
@@ -565,6 +587,9 @@ def main(args: Args):
                 eval_states[step] = states
                 write_npz(os.path.join(run_dir, "eval_states.npz"),
                           {f"step{k}_episode{i}": v for k, eps in eval_states.items() for i, v in enumerate(eps)})
+            if args.save_value_curves:  # reads the critic only: no random numbers, nothing else changes
+                value_curves[step] = value_curve(critic_values(qf1, last_eval_h, device))
+                write_value_curves(os.path.join(run_dir, "value_curves.npz"), VALUE_GRID, value_curves)
             progress.write(f"step={step} eval_return={np.mean(returns):.2f} +- {np.std(returns):.2f}")
 
         if args.checkpoint_frequency and (global_step + 1) % args.checkpoint_frequency == 0:
@@ -574,7 +599,8 @@ def main(args: Args):
             ckpt.update(step=global_step + 1, q_optimizer=q_optimizer.state_dict(),
                         actor_optimizer=actor_optimizer.state_dict(), replay_buffer=rb.state_dict(),
                         envs=snapshot_envs(envs), obs=obs,
-                        eval_rows=eval_rows, eval_states=eval_states, rng=rng_state(device))
+                        eval_rows=eval_rows, eval_states=eval_states, value_curves=value_curves,
+                        rng=rng_state(device))
             save_atomically(ckpt, os.path.join(run_dir, "checkpoint.pt"))
     progress.close()
 

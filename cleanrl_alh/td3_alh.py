@@ -241,6 +241,8 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
 
 # ALGO LOGIC: initialize agent here:
 class QNetwork(nn.Module):
+    """One critic. Training holds both critics in a TwinQNetwork; model files store each critic in this layout."""
+
     def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):
         super().__init__()
         self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)
@@ -252,6 +254,55 @@ class QNetwork(nn.Module):
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
         return self.fc3(x)
+
+
+class TwinQNetwork(nn.Module):
+    """TD3's two critics Q1 and Q2: two QNetworks, each initialised and trained on its own, whose weights are
+    stacked along a first dimension of size 2 (index 0: Q1, index 1: Q2), so that one batched matrix multiply
+    per layer evaluates both. ``forward`` gives both values, shape (2, B, 1); ``q1`` and ``q2`` give one;
+    ``critic_state_dicts`` and ``load_critic_state_dicts`` read and write them in QNetwork's layout."""
+
+    LAYERS = ("fc1", "fc2", "fc3")
+
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):
+        super().__init__()
+        critics = [QNetwork(obs_dim, action_dim, hypothesis_dim, hidden_dim) for _ in range(2)]  # Q1, then Q2
+        for layer in self.LAYERS:
+            for kind in ("weight", "bias"):
+                stacked = torch.stack([getattr(getattr(q, layer), kind).detach() for q in critics])
+                self.register_parameter(f"{layer}_{kind}", nn.Parameter(stacked))
+
+    def forward(self, x, a, h=None):
+        x = torch.cat([x, a] if h is None else [x, h, a], 1)
+        x = x.expand(2, *x.shape)  # both critics read the same input
+        x = F.relu(torch.baddbmm(self.fc1_bias.unsqueeze(1), x, self.fc1_weight.transpose(1, 2)))
+        x = F.relu(torch.baddbmm(self.fc2_bias.unsqueeze(1), x, self.fc2_weight.transpose(1, 2)))
+        return torch.baddbmm(self.fc3_bias.unsqueeze(1), x, self.fc3_weight.transpose(1, 2))
+
+    def critic(self, i, x, a, h=None):
+        """Q_i+1 alone (i = 0: Q1, i = 1: Q2), the QNetwork of that critic's weights."""
+        x = torch.cat([x, a] if h is None else [x, h, a], 1)
+        x = F.relu(F.linear(x, self.fc1_weight[i], self.fc1_bias[i]))
+        x = F.relu(F.linear(x, self.fc2_weight[i], self.fc2_bias[i]))
+        return F.linear(x, self.fc3_weight[i], self.fc3_bias[i])
+
+    def q1(self, x, a, h=None):
+        return self.critic(0, x, a, h)
+
+    def q2(self, x, a, h=None):
+        return self.critic(1, x, a, h)
+
+    def critic_state_dicts(self):
+        """(Q1's, Q2's) state dicts in QNetwork's layout."""
+        return tuple({f"{layer}.{kind}": getattr(self, f"{layer}_{kind}")[i].detach().clone()
+                      for layer in self.LAYERS for kind in ("weight", "bias")} for i in (0, 1))
+
+    def load_critic_state_dicts(self, qf1_state, qf2_state):
+        with torch.no_grad():
+            for layer in self.LAYERS:
+                for kind in ("weight", "bias"):
+                    key = f"{layer}.{kind}"
+                    getattr(self, f"{layer}_{kind}").copy_(torch.stack([qf1_state[key], qf2_state[key]]))
 
 
 class Actor(nn.Module):
@@ -275,37 +326,40 @@ class Actor(nn.Module):
 
 
 class ReplayBuffer:
-    """Preallocated tensors on the training device: adding and sampling never allocate on the host.
-    It stores raw states; the hypotheses for training come from localization."""
+    """Preallocated on the training device: adding and sampling never allocate on the host. It stores raw
+    states; the hypotheses for training come from localization. A row holds a whole transition, its fields
+    side by side, so that adding is one write and sampling one gather (the fields are views of it)."""
 
     def __init__(self, capacity, obs_dim, action_dim, device):
         self.capacity, self.pos, self.size = capacity, 0, 0
-        self.data = {name: torch.zeros((capacity, dim), dtype=torch.float32, device=device)
-                     for name, dim in [("obs", obs_dim), ("next_obs", obs_dim), ("actions", action_dim),
-                                       ("rewards", 1), ("dones", 1)]}
+        self.fields = {"obs": obs_dim, "actions": action_dim, "rewards": 1, "next_obs": obs_dim, "dones": 1}
+        self.columns, width = {}, 0
+        for name, dim in self.fields.items():
+            self.columns[name], width = slice(width, width + dim), width + dim
+        self.rows = torch.zeros((capacity, width), dtype=torch.float32, device=device)
 
     def add(self, **rows):
         n = len(rows["obs"])
         idx = (self.pos + np.arange(n)) % self.capacity
-        for name, value in rows.items():
-            self.data[name][idx] = torch.as_tensor(np.asarray(value, np.float32).reshape(n, -1),
-                                                   device=self.data[name].device)
+        row = np.concatenate([np.asarray(rows[name], np.float32).reshape(n, -1) for name in self.fields], axis=1)
+        self.rows[idx] = torch.as_tensor(row, device=self.rows.device)
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
     def sample(self, batch_size):
-        idx = torch.randint(self.size, (batch_size,), device=self.data["obs"].device)
-        return {name: tensor[idx] for name, tensor in self.data.items()}
+        idx = torch.randint(self.size, (batch_size,), device=self.rows.device)
+        batch = self.rows[idx]
+        return {name: batch[:, columns] for name, columns in self.columns.items()}
 
     def state_dict(self):
         return {"pos": self.pos, "size": self.size,
-                # clone: saving a view of the preallocated tensors would write all of their storage
-                "data": {name: tensor[: self.size].clone().cpu() for name, tensor in self.data.items()}}
+                # clone: a field's columns come out contiguous, without the rest of the preallocated rows
+                "data": {name: self.rows[: self.size, self.columns[name]].cpu().clone() for name in self.fields}}
 
     def load_state_dict(self, state):
         self.pos, self.size = state["pos"], state["size"]
         for name, tensor in state["data"].items():
-            self.data[name][: self.size] = tensor.to(self.data[name].device)
+            self.rows[: self.size, self.columns[name]] = tensor.to(self.rows.device)
 
 
 def evaluate(actor, model, args, device, eval_seed, capture_states=False):
@@ -358,9 +412,23 @@ def build_agent(args, envs, device):
         obs_dim -= args.hypothesis_dim
     h_dim = args.hypothesis_dim if args.hypothesis else 0
     actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)
-    qf1 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
-    qf2 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
-    return actor, qf1, qf2
+    qf = TwinQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
+    return actor, qf
+
+
+def twin_optimizer_state(state, n_params):
+    """The critics' Adam state for ``n_params`` parameters (the TwinQNetwork's, then M's under --no-detach). A
+    checkpoint written before the critics were stacked holds Q1's and Q2's tensors one after the other: their
+    moments are stacked as TwinQNetwork stacks their weights, so that such a run resumes too."""
+    n_twin = len(TwinQNetwork.LAYERS) * 2
+    if len(state["param_groups"][0]["params"]) != n_params + n_twin:
+        return state
+    old = state["state"]
+    stacked = {i: {k: torch.stack([v, old[i + n_twin][k]]) if k.startswith("exp_avg") else v for k, v in old[i].items()}
+               for i in range(n_twin) if i in old}
+    rest = {i - n_twin: old[i] for i in range(2 * n_twin, n_params + n_twin) if i in old}
+    return {"state": {**stacked, **rest},
+            "param_groups": [{**state["param_groups"][0], "params": list(range(n_params))}]}
 
 
 def check_env_spaces(env_id, env_kwargs):
@@ -430,13 +498,12 @@ def main(args: Args):
     action_low_t = torch.as_tensor(action_low, dtype=torch.float32, device=device)
     action_high_t = torch.as_tensor(action_high, dtype=torch.float32, device=device)
 
-    actor, qf1, qf2 = build_agent(args, envs, device)
-    qf1_target, qf2_target = build_agent(args, envs, device)[1:]
+    actor, qf = build_agent(args, envs, device)  # qf: the twin critics Q1 and Q2
+    qf_target = build_agent(args, envs, device)[1]
     target_actor = build_agent(args, envs, device)[0]
     target_actor.load_state_dict(actor.state_dict())
-    qf1_target.load_state_dict(qf1.state_dict())
-    qf2_target.load_state_dict(qf2.state_dict())
-    critic_params = list(qf1.parameters()) + list(qf2.parameters())
+    qf_target.load_state_dict(qf.state_dict())
+    critic_params = list(qf.parameters())
     actor_params = list(actor.parameters())
     if model is not None and not args.detach:
         # no-detach ablation: actor and critic losses also train the encoder M.
@@ -444,8 +511,8 @@ def main(args: Args):
         actor_params += list(model.encoder.parameters())
     q_optimizer = torch.optim.Adam(critic_params, lr=args.learning_rate, fused=fused)
     actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=fused)
-    online = list(qf1.parameters()) + list(qf2.parameters()) + list(actor.parameters())
-    targets = list(qf1_target.parameters()) + list(qf2_target.parameters()) + list(target_actor.parameters())
+    online = list(qf.parameters()) + list(actor.parameters())
+    targets = list(qf_target.parameters()) + list(target_actor.parameters())
 
     rb = ReplayBuffer(args.buffer_size, obs_dim, envs.single_action_space.shape[0], device)
     b_mini = mini_batch_size(args)
@@ -453,10 +520,11 @@ def main(args: Args):
     start_step = 0
 
     if resume is not None:
-        for net, key in [(actor, "actor"), (qf1, "qf1"), (qf2, "qf2"), (target_actor, "target_actor"),
-                         (qf1_target, "qf1_target"), (qf2_target, "qf2_target"),
-                         (q_optimizer, "q_optimizer"), (actor_optimizer, "actor_optimizer")]:
+        for net, key in [(actor, "actor"), (target_actor, "target_actor"), (actor_optimizer, "actor_optimizer")]:
             net.load_state_dict(resume[key])
+        q_optimizer.load_state_dict(twin_optimizer_state(resume["q_optimizer"], len(critic_params)))
+        qf.load_critic_state_dicts(resume["qf1"], resume["qf2"])
+        qf_target.load_critic_state_dicts(resume["qf1_target"], resume["qf2_target"])
         if model is not None:
             model.load_state_dict(resume["hypothesis_model"])
         rb.load_state_dict(resume["replay_buffer"])
@@ -472,10 +540,10 @@ def main(args: Args):
         obs, _ = envs.reset(seed=args.seed)
 
     def agent_state():
+        (qf1, qf2), (qf1_target, qf2_target) = qf.critic_state_dicts(), qf_target.critic_state_dicts()
         state = {"script": "td3_alh", "args": asdict(args), "run_name": run_name,
-                 "actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
-                 "target_actor": target_actor.state_dict(), "qf1_target": qf1_target.state_dict(),
-                 "qf2_target": qf2_target.state_dict(), "last_eval_h": last_eval_h}
+                 "actor": actor.state_dict(), "qf1": qf1, "qf2": qf2, "target_actor": target_actor.state_dict(),
+                 "qf1_target": qf1_target, "qf2_target": qf2_target, "last_eval_h": last_eval_h}
         if model is not None:
             state["hypothesis_model"] = model.state_dict()
         return state
@@ -542,16 +610,14 @@ def main(args: Args):
                     -args.noise_clip, args.noise_clip) * target_actor.action_scale
                 next_state_actions = (target_actor(data["next_obs"], h_next) + clipped_noise).clamp(
                     action_low_t, action_high_t)
-                qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h_next)
-                qf2_next_target = qf2_target(data["next_obs"], next_state_actions, h_next)
-                min_qf_next_target = torch.min(qf1_next_target, qf2_next_target)
+                # min(Q1', Q2')(s', a', h): both target critics at once, then the smaller value
+                min_qf_next_target = qf_target(data["next_obs"], next_state_actions, h_next).amin(0)
                 next_q_value = r + (1 - data["dones"]) * args.gamma * min_qf_next_target
 
-            qf1_a_values = qf1(s, a, h)
-            qf2_a_values = qf2(s, a, h)
-            qf1_loss = F.mse_loss(qf1_a_values, next_q_value)
-            qf2_loss = F.mse_loss(qf2_a_values, next_q_value)
-            qf_loss = qf1_loss + qf2_loss
+            qf_a_values = qf(s, a, h)  # (2, B, 1): Q1(s, a, h) and Q2(s, a, h)
+            next_q_values = next_q_value.expand_as(qf_a_values)
+            # qf1_loss + qf2_loss, as one kernel: the mean over both critics' squared errors, twice
+            qf_loss = 2 * F.mse_loss(qf_a_values, next_q_values)
 
             # optimize the model
             q_optimizer.zero_grad()
@@ -562,23 +628,25 @@ def main(args: Args):
                 if model is not None and not args.detach:
                     # the critic step changed M in place: rebuild h' (same multisets) for the actor
                     h = model.localized(s, a, r, b_mini, indices, detach=False, localization=args.localization)
-                # the actor step needs no gradient for the critic's weights: skip computing it
-                qf1.requires_grad_(False)
-                actor_loss = -qf1(s, actor(s, h), h).mean()
+                # the actor step needs no gradient for the critics' weights: skip computing it
+                qf.requires_grad_(False)
+                actor_loss = -qf.q1(s, actor(s, h), h).mean()
                 actor_optimizer.zero_grad()
                 actor_loss.backward()
                 actor_optimizer.step()
-                qf1.requires_grad_(True)
+                qf.requires_grad_(True)
 
                 # update the target network
                 with torch.no_grad():
                     torch._foreach_lerp_(targets, online, args.tau)
                 losses["actor_loss"] = actor_loss.detach()
 
-            losses.update(qf1_loss=qf1_loss.detach(), qf2_loss=qf2_loss.detach(), qf_loss=qf_loss.detach() / 2.0)
+            losses["qf_loss"] = qf_loss.detach() / 2.0
             if (global_step + 1) % args.log_frequency == 0:
+                qf1_loss, qf2_loss = F.mse_loss(qf_a_values.detach(), next_q_values, reduction="none").mean(dim=(1, 2))
+                losses.update(qf1_loss=qf1_loss, qf2_loss=qf2_loss)
                 check_finite({**losses, **hyp_losses}, global_step, run_dir)
-                writer.add_scalar("losses/qf1_values", qf1_a_values.mean().item(), global_step)
+                writer.add_scalar("losses/qf1_values", qf_a_values[0].mean().item(), global_step)
                 for name, value in losses.items():
                     writer.add_scalar(f"losses/{name}", value.item(), global_step)
                 for name, value in hyp_losses.items():
@@ -605,7 +673,7 @@ def main(args: Args):
                 write_npz(os.path.join(run_dir, "eval_states.npz"),
                           {f"step{k}_episode{i}": v for k, eps in eval_states.items() for i, v in enumerate(eps)})
             if args.save_value_curves:  # reads the critics only: no random numbers, nothing else changes
-                value_curves[step] = value_curve(twin_q_min(qf1, qf2, last_eval_h, device))
+                value_curves[step] = value_curve(twin_q_min(qf.q1, qf.q2, last_eval_h, device))
                 write_value_curves(os.path.join(run_dir, "value_curves.npz"), VALUE_GRID, value_curves)
             progress.write(f"step={step} eval_return={np.mean(returns):.2f} +- {np.std(returns):.2f}")
 

@@ -19,19 +19,48 @@ def test_localization_benchmark_checks_fast_equals_naive():
     assert "| speed-up |" in out
 
 
+def cells(row):
+    return [c.strip() for c in row.split("|")[1:-1]]
+
+
 def test_update_speed_benchmark_prints_every_row_and_the_breakdown():
-    out = run("benchmarks/update_speed.py", "--shapes", "case-study", "--updates", "60", "--warmup", "512",
-              "--profile-updates", "20", "--threads", "1",
-              "--variants", "td3-plain", "td3-alh-a", "ddpg-plain", "ddpg-alh-a")
-    rows = [line for line in out.splitlines() if line.startswith("| case-study |")]
+    variants = ["td3-plain", "td3-alh-a", "ddpg-plain", "ddpg-alh-a"]
+    out = run("benchmarks/update_speed.py", "--shapes", "case-study", "--updates", "20", "--repeats", "2",
+              "--warmup", "512", "--profile-updates", "10", "--threads", "1", "--variants", *variants)
+    rows = [cells(line) for line in out.splitlines() if line.startswith("| case-study |")]
     speed, profiled = rows[:4], rows[4:]
-    assert [r.split("|")[2].strip() for r in speed] == ["td3-plain", "td3-alh-a", "ddpg-plain", "ddpg-alh-a"]
-    assert all(float(r.split("|")[6]) > 0 for r in speed)  # the GEMM bound was measured (timed alone)
-    assert all(float(r.split("|")[5]) > 0 for r in speed)  # every variant does matrix multiplies
+    assert [r[1] for r in speed] == variants
+    for r in speed:
+        low, high = map(float, r[3].split("-"))
+        assert 0 < low <= float(r[2]) <= high  # the median within its range
+        assert float(r[5]) > 0 and float(r[6]) > 0  # matrix multiplies recorded and timed alone
+    assert [r[4] for r in speed][::2] == ["1.00x", "1.00x"]  # each plain agent against itself
+    added, profiled = profiled[:2], profiled[2:]
+    assert [r[1] for r in added] == ["td3-alh-a", "ddpg-alh-a"]
+    for r in added:  # plain + added = ALH, and the parts and the rest add up to what ALH added
+        plain, alh, extra, *parts = map(float, r[2:])
+        assert abs(plain + extra - alh) < 0.02 and abs(sum(parts) - extra) < 0.03 and min(parts[:4]) > 0
     assert len(profiled) == 4
-    for r in profiled:  # the kinds' percentages add up to the whole step
-        percents = [float(c.strip().rstrip("%")) for c in r.split("|")[4:-1]]
-        assert abs(sum(percents) - 100) <= len(percents) / 2 + 1e-9
+    for r in profiled:  # the kinds' shares add up to the whole step and none is negative
+        percents = [float(c.rstrip("%")) for c in r[3:]]
+        assert min(percents) >= 0 and abs(sum(percents) - 100) <= len(percents) / 2 + 1e-9
+
+
+def test_update_speed_benchmark_compares_checkouts_and_skips_the_breakdown_on_request():
+    out = run("benchmarks/update_speed.py", "--shapes", "case-study", "--updates", "10", "--repeats", "1",
+              "--warmup", "512", "--profile-updates", "0", "--threads", "1", "--clock", "cpu",
+              "--variants", "td3-plain", "--compare", str(ROOT))
+    assert "No breakdown: --profile-updates 0." in out and "Where a training step's time goes" not in out
+    (row,) = [cells(line) for line in out.splitlines() if line.startswith("| case-study |") and line.endswith("x |")
+              and len(cells(line)) == 5]
+    assert row[1] == "td3-plain" and float(row[2]) > 0 and float(row[3]) > 0
+
+
+def test_update_speed_benchmark_refuses_a_one_step_profile_in_one_sentence():
+    result = subprocess.run([sys.executable, "benchmarks/update_speed.py", "--profile-updates", "1"],
+                            capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert result.returncode != 0 and "Traceback" not in result.stderr
+    assert "--profile-updates must be 0 (no breakdown) or at least 2" in result.stderr
 
 
 def test_compile_benchmark_compares_with_eager():

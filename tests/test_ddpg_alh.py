@@ -238,6 +238,17 @@ def test_resume_gives_identical_evaluations(ddpg, tmp_path, env_id):
         assert torch.equal(value, b["hypothesis_model"]["parameters"][name]), name
 
 
+def test_value_curves_of_the_one_critic_change_nothing_else(ddpg, tmp_path):
+    common = dict(adaptive=True, save_model=False, eval_frequency=100)
+    ddpg.main(tiny_args(ddpg, tmp_path / "without", **common))
+    ddpg.main(tiny_args(ddpg, tmp_path / "with", save_value_curves=True, **common))
+    run = run_dir_of(tmp_path / "with")
+    assert read_eval_csv(run) == read_eval_csv(run_dir_of(tmp_path / "without"))
+    with np.load(run / "value_curves.npz") as v:
+        assert v["steps"].tolist() == [100, 200, 300] and v["raw"].shape == (3, 601)
+        assert np.allclose(v["normalised"].max(axis=1), 1) and np.allclose(v["normalised"].min(axis=1), 0)
+
+
 def test_resume_refuses_other_algorithm_flags_and_other_scripts(ddpg, tmp_path):
     ddpg.main(tiny_args(ddpg, tmp_path, total_timesteps=150, checkpoint_frequency=150, save_model=False))
     ckpt = run_dir_of(tmp_path) / "checkpoint.pt"
