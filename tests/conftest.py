@@ -1,5 +1,10 @@
+import ast
 import os
+import shutil
+import subprocess
+import sys
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import gymnasium as gym
@@ -71,3 +76,38 @@ class NaNRewardEnv(gym.Env):
 @pytest.fixture(scope="session")
 def td3():
     return load_script("td3_alh")
+
+
+def field_docstrings(script: Path, class_name: str = "Args") -> dict[str, str]:
+    """Each dataclass field's docstring, read from the script's source as tyro reads it."""
+    tree = ast.parse(script.read_text())
+    (cls,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == class_name]
+    docs = {}
+    for node, nxt in zip(cls.body, cls.body[1:], strict=False):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+class CommandLine:
+    """Runs an agent script, copied alone into a folder of its own (as a user copies it into their
+    research), in a background thread, so that a test module's command lines run while its other tests do."""
+
+    def __init__(self, folder: Path, script: Path):
+        self.folder = folder
+        self.script = folder / "copied" / script.name
+        self.script.parent.mkdir()
+        shutil.copy(script, self.script)
+        self.executor = ThreadPoolExecutor(max_workers=1)
+        self.futures = {}
+
+    def _run(self, flags):
+        env = {**os.environ, "COLUMNS": "400"}
+        return subprocess.run([sys.executable, str(self.script), *flags], cwd=self.folder, env=env,
+                              capture_output=True, text=True, timeout=300)
+
+    def submit(self, name, *flags):
+        self.futures[name] = self.executor.submit(self._run, flags)
+
+    def result(self, name):
+        return self.futures[name].result()

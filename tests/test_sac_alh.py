@@ -1,12 +1,7 @@
 import ast
 import importlib.util
 import math
-import os
 import re
-import shutil
-import subprocess
-import sys
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import fields, replace
 
 import gymnasium as gym
@@ -15,7 +10,16 @@ import pytest
 import torch
 from torch.distributions import Normal
 
-from tests.conftest import ROOT, NaNRewardEnv, load_script, read_eval_csv, run_dir_of, scalars
+from tests.conftest import (
+    ROOT,
+    CommandLine,
+    NaNRewardEnv,
+    field_docstrings,
+    load_script,
+    read_eval_csv,
+    run_dir_of,
+    scalars,
+)
 
 SCRIPT = ROOT / "cleanrl_alh" / "sac_alh.py"
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -486,33 +490,12 @@ BAD_FLAGS = {
 }
 
 
-class CommandLine:
-    def __init__(self, folder):
-        self.folder = folder
-        self.script = folder / "copied" / "sac_alh.py"
-        self.script.parent.mkdir()
-        shutil.copy(SCRIPT, self.script)
-        self.executor = ThreadPoolExecutor(max_workers=1)
-        self.futures = {}
-
-    def _run(self, flags):
-        env = {**os.environ, "COLUMNS": "400"}
-        return subprocess.run([sys.executable, str(self.script), *flags], cwd=self.folder, env=env,
-                              capture_output=True, text=True, timeout=300)
-
-    def submit(self, name, *flags):
-        self.futures[name] = self.executor.submit(self._run, flags)
-
-    def result(self, name):
-        return self.futures[name].result()
-
-
 @pytest.fixture(scope="module", autouse=True)
 def cli(tmp_path_factory):
     folder = tmp_path_factory.mktemp("cli")
     corrupt = folder / "corrupt.pt"
     corrupt.write_bytes(b"\x00not a checkpoint at all")
-    runner = CommandLine(folder)
+    runner = CommandLine(folder, SCRIPT)
     runner.submit("help", "--help")
     for name, (flags, _) in BAD_FLAGS.items():
         runner.submit(name, *[f.format(corrupt=corrupt) for f in flags], "--total-timesteps", "10", "--runs-dir",
@@ -537,23 +520,11 @@ def test_evaluate_checkpoint_from_the_command_line(cli, trained):
                      result.stdout), result.stdout
 
 
-def field_docstrings():
-    """Each Args field's docstring, read from the script's source as tyro reads it."""
-    tree = ast.parse(SCRIPT.read_text())
-    (args_class,) = [node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == "Args"]
-    body = args_class.body
-    docs = {}
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
-            docs[node.target.id] = " ".join(nxt.value.value.split())
-    return docs
-
-
 def test_help_lists_every_field_with_its_docstring(sac, cli):
     result = cli.result("help")
     assert result.returncode == 0, result.stderr
     text = " ".join(result.stdout.replace("│", " ").split())
-    docs = field_docstrings()
+    docs = field_docstrings(SCRIPT)
     assert set(docs) == {f.name for f in fields(sac.Args)}
     for name, doc in docs.items():
         assert f"--{name.replace('_', '-')}" in text, name

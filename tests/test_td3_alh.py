@@ -1,4 +1,3 @@
-import ast
 import os
 import subprocess
 import sys
@@ -9,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import ROOT, NaNRewardEnv, read_eval_csv, run_dir_of, scalars
+from tests.conftest import ROOT, NaNRewardEnv, field_docstrings, read_eval_csv, run_dir_of, scalars
 
 SCRIPT = ROOT / "cleanrl_alh" / "td3_alh.py"
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -195,18 +194,6 @@ def test_corrupt_checkpoint_is_a_clear_error(tmp_path):
         result = cli(flag, str(bad))
         assert result.returncode != 0 and "Traceback" not in result.stderr
         assert "is corrupt or not a checkpoint" in result.stderr
-
-
-def field_docstrings(script, class_name="Args"):
-    """Each dataclass field's docstring, read from the script's source as tyro reads it."""
-    tree = ast.parse(script.read_text())
-    (cls,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == class_name]
-    body = cls.body
-    docs = {}
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
-            docs[node.target.id] = " ".join(nxt.value.value.split())
-    return docs
 
 
 def test_help_lists_every_field_with_its_docstring(td3):
