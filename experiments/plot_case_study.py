@@ -483,8 +483,8 @@ def scheme_agent_grid(runs, title):
 def plot_value_curves(runs, path: Path, step: int, authors=None):
     """The paper's Figures 3 and 6 at one evaluation step: each group's mean value curve and IQR over the
     seeds that have a curve there, the authors' mean curve at the same step dashed when they have one."""
-    fig, groups = scheme_agent_grid(runs, f"Critic value at step {step} (min-max normalised)\nline: mean, band: "
-                                    "25th-75th percentile over seeds; dotted: true reward"
+    fig, groups = scheme_agent_grid(runs, f"Critic value at step {step} (min-max normalised)\nthick line: mean, thin "
+                                    "lines: each seed, band: 25th-75th percentile over seeds; dotted: true reward"
                                     + ("; dashed: the authors' runs, mean" if authors else ""))
     for ax, agent, seeds in groups:
         scheme = next(key[1] for key, group in runs.items() if group is seeds)
@@ -495,6 +495,8 @@ def plot_value_curves(runs, path: Path, step: int, authors=None):
         if curves:
             curves = np.stack(curves)
             low, high = np.percentile(curves, [25, 75], axis=0)
+            for curve in curves:  # every seed's own curve, thin: where single seeds peak shows through the mean
+                ax.plot(grid, curve, color=COLOURS[agent], linewidth=0.4, alpha=0.3)
             ax.plot(grid, curves.mean(axis=0), color=COLOURS[agent], label=f"ours ({len(curves)})")
             ax.fill_between(grid, low, high, color=COLOURS[agent], alpha=0.25, linewidth=0)
         theirs = [r["values"][step] for r in (authors or {}).get((agent, scheme), []) if step in r["values"]]
