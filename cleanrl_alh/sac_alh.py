@@ -95,6 +95,11 @@ class Args:
     """treat time-limit truncation as terminal (the authors' setting); default: bootstrap through it"""
     hidden_dim: int = 256
     """width of the two hidden layers of the actor and the soft Q networks (the authors' case study: 64)"""
+    scale_bounded_obs: bool = True
+    """the actor and soft Q networks see each observation dimension with finite Box bounds mapped onto [-1, 1]
+    (dimensions without them, all of MuJoCo's, pass unchanged); off: raw states, as CleanRL's SAC. Why: on
+    MultiNormEnv (s in [0, 600]) the tanh-bounded log-std head of a fresh actor saturates at -5 or 2 for
+    most states, where it has no gradient, and at -5 the autotuned alpha grows without bound"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -244,14 +249,40 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
 
 
 # ALGO LOGIC: initialize agent here:
-class SoftQNetwork(nn.Module):
-    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):
+class BoundedObsScale(nn.Module):
+    """Maps the dimensions of a Box with both bounds finite onto [-1, 1]; the others pass unchanged (exactly:
+    (x - 0) / 1 == x in floating point)."""
+
+    def __init__(self, obs_space: gym.spaces.Box):
         super().__init__()
+        bounded = np.isfinite(obs_space.low) & np.isfinite(obs_space.high)
+        low, high = np.where(bounded, obs_space.low, -1.0), np.where(bounded, obs_space.high, 1.0)
+        center, half_range = (high + low) / 2.0, (high - low) / 2.0
+        self.register_buffer("center", torch.tensor(center, dtype=torch.float32))
+        self.register_buffer("half_range", torch.tensor(half_range, dtype=torch.float32))
+
+    def forward(self, x):
+        return (x - self.center) / self.half_range
+
+
+def obs_scaling(obs_space: gym.spaces.Box | None) -> nn.Module:
+    """BoundedObsScale where ``obs_space`` has a bounded dimension; nn.Identity where it has none, or is None
+    (--no-scale-bounded-obs), so that MuJoCo's unbounded observations cost no extra operator."""
+    if obs_space is None or not (np.isfinite(obs_space.low) & np.isfinite(obs_space.high)).any():
+        return nn.Identity()
+    return BoundedObsScale(obs_space)
+
+
+class SoftQNetwork(nn.Module):
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256, obs_space=None):
+        super().__init__()
+        self.scale_obs = obs_scaling(obs_space)
         self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc3 = nn.Linear(hidden_dim, 1)
 
     def forward(self, x, a, h=None):
+        x = self.scale_obs(x)
         x = torch.cat([x, a] if h is None else [x, h, a], 1)
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
@@ -264,8 +295,9 @@ LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 
 
 class Actor(nn.Module):
-    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256):
+    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256, obs_space=None):
         super().__init__()
+        self.scale_obs = obs_scaling(obs_space)
         self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc_mean = nn.Linear(hidden_dim, action_space.shape[0])
@@ -277,6 +309,7 @@ class Actor(nn.Module):
                                                          dtype=torch.float32))
 
     def forward(self, x, h=None):
+        x = self.scale_obs(x)
         x = x if h is None else torch.cat([x, h], 1)
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
@@ -407,15 +440,14 @@ def twin_q_min(qf1, qf2, h, device):
     return q
 
 
-def build_agent(args, envs, device):
-    obs_dim = envs.single_observation_space.shape[0]
-    action_space = envs.single_action_space
-    if args.hypothesis:
-        obs_dim -= args.hypothesis_dim
+def build_agent(args, obs_space, action_space, device):
+    """The actor and the two soft Q networks for the environment's own (unwrapped) observation space."""
+    obs_dim = obs_space.shape[0]
     h_dim = args.hypothesis_dim if args.hypothesis else 0
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)
-    qf1 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
-    qf2 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
+    scaled = obs_space if args.scale_bounded_obs else None
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim, scaled).to(device)
+    qf1 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim, scaled).to(device)
+    qf2 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim, scaled).to(device)
     return actor, qf1, qf2
 
 
@@ -431,7 +463,7 @@ def check_env_spaces(env_id, env_kwargs):
                           "(Box) action space.")
     if not (isinstance(obs_space, gym.spaces.Box) and len(obs_space.shape) == 1):
         raise ConfigError(f"{env_id} has observation space {obs_space}; this script needs a flat Box.")
-    return obs_space.shape[0], act_space
+    return obs_space, act_space
 
 
 def main(args: Args):
@@ -446,7 +478,8 @@ def main(args: Args):
         run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     run_dir = os.path.join(args.runs_dir, run_name)
     env_kwargs = {"init_range": (200.0, 260.0)} if args.bias_scheme else {}
-    obs_dim, action_space = check_env_spaces(args.env_id, env_kwargs)
+    obs_space, action_space = check_env_spaces(args.env_id, env_kwargs)
+    obs_dim = obs_space.shape[0]
 
     if args.track:
         try:
@@ -482,8 +515,8 @@ def main(args: Args):
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
 
-    actor, qf1, qf2 = build_agent(args, envs, device)
-    qf1_target, qf2_target = build_agent(args, envs, device)[1:]
+    actor, qf1, qf2 = build_agent(args, obs_space, action_space, device)
+    qf1_target, qf2_target = build_agent(args, obs_space, action_space, device)[1:]
     qf1_target.load_state_dict(qf1.state_dict())
     qf2_target.load_state_dict(qf2.state_dict())
     critic_params = list(qf1.parameters()) + list(qf2.parameters())
@@ -714,9 +747,9 @@ def evaluate_checkpoint(args: Args):
                     "seed": args.seed, "evaluate_checkpoint": args.evaluate_checkpoint})
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
     env_kwargs = {"init_range": (200.0, 260.0)} if saved.bias_scheme else {}
-    obs_dim, action_space = check_env_spaces(saved.env_id, env_kwargs)
-    h_dim = saved.hypothesis_dim if saved.hypothesis else 0
-    actor = Actor(obs_dim, action_space, h_dim, saved.hidden_dim).to(device)
+    obs_space, action_space = check_env_spaces(saved.env_id, env_kwargs)
+    obs_dim = obs_space.shape[0]
+    actor = build_agent(saved, obs_space, action_space, device)[0]
     actor.load_state_dict(ckpt["actor"])
     model = None
     if saved.hypothesis:

@@ -29,7 +29,7 @@ TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, 
 # steps; the weak model's every delta_mem = 10 steps.
 CRITIC_UPDATES, ACTOR_STEPS, WEAK_MODEL_UPDATES = 200, 200, 20
 TD3_ONLY = {"learning_rate", "policy_noise", "exploration_noise", "noise_clip"}
-SAC_ONLY = {"policy_lr", "q_lr", "target_network_frequency", "alpha", "autotune"}
+SAC_ONLY = {"policy_lr", "q_lr", "target_network_frequency", "alpha", "autotune", "scale_bounded_obs"}
 
 
 @pytest.fixture(scope="module")
@@ -94,6 +94,26 @@ def test_networks_of_cleanrl_shape_take_the_hypothesis(sac):
         actor.fc_logstd.bias.fill_(-100.0)
         _, log_std = actor(torch.zeros(3, 1), torch.zeros(3, 64))
         assert torch.allclose(log_std, torch.full((3, 1), -5.0))
+
+
+def test_bounded_observations_reach_the_networks_on_minus_one_to_one(sac):
+    box = gym.spaces.Box(np.array([0.0, -np.inf, -2.0], np.float32), np.array([600.0, np.inf, np.inf], np.float32))
+    scale = sac.obs_scaling(box)
+    x = torch.tensor([[0.0, 1e6, -2.0], [600.0, -3.25, 7.0], [450.0, 0.1, 1.0]])
+    torch.testing.assert_close(scale(x), torch.tensor([[-1.0, 1e6, -2.0], [1.0, -3.25, 7.0], [0.5, 0.1, 1.0]]),
+                               rtol=0, atol=0)  # only the dimension bounded on both sides is mapped
+    hopper = gym.make("Hopper-v4").observation_space
+    assert all(isinstance(sac.obs_scaling(space), torch.nn.Identity) for space in (hopper, None))
+    # Why: a fresh actor seeing raw MultiNormEnv states has its tanh-bounded log-std pinned at a bound for most
+    # states (seed 3: -5 from s = 50 on, where the autotuned alpha then grows without bound); scaled, it is not.
+    env = gym.make("MultiNormEnv-v0")
+    s = torch.linspace(0.0, 600.0, 13).reshape(-1, 1)
+    torch.manual_seed(3)
+    _, raw_log_std = sac.Actor(1, env.action_space, hidden_dim=64)(s)
+    torch.manual_seed(3)
+    _, scaled_log_std = sac.Actor(1, env.action_space, hidden_dim=64, obs_space=env.observation_space)(s)
+    assert (raw_log_std < -4.99).float().mean() > 0.8
+    assert (scaled_log_std.abs() < 4.0).all()
 
 
 def squashed_gaussian(actor, x, h):
@@ -239,8 +259,10 @@ def test_smoke_run_on_multinorm(sac, tmp_path, monkeypatch, variant):
     # --save-model: the file loads into the script's networks
     assert {"actor", "qf1", "qf2", "qf1_target", "qf2_target"} <= set(saved) and "target_actor" not in saved
     h_dim = args.hypothesis_dim if args.hypothesis else 0
-    sac.Actor(1, gym.make(args.env_id).action_space, h_dim, args.hidden_dim).load_state_dict(saved["actor"])
-    sac.SoftQNetwork(1, 1, h_dim, args.hidden_dim).load_state_dict(saved["qf2"])
+    env = gym.make(args.env_id)
+    sac.Actor(1, env.action_space, h_dim, args.hidden_dim, env.observation_space).load_state_dict(saved["actor"])
+    sac.SoftQNetwork(1, 1, h_dim, args.hidden_dim, env.observation_space).load_state_dict(saved["qf2"])
+    assert saved["actor"]["scale_obs.center"].tolist() == [300.0]  # MultiNormEnv's [0, 600] onto [-1, 1]
 
     n_critic_params = len(ckpt["q_optimizer"]["param_groups"][0]["params"])
     n_actor_params = len(ckpt["actor_optimizer"]["param_groups"][0]["params"])
@@ -370,7 +392,8 @@ def test_same_seed_same_run_value_curves_change_nothing_and_other_seed_differs(s
     ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
     with np.load(run / "value_curves.npz") as v:
         assert v["steps"].tolist() == [100, 200, 300] and v["raw"].shape == v["normalised"].shape == (3, 601)
-        qf1, qf2 = sac.SoftQNetwork(1, 1, 64, 64), sac.SoftQNetwork(1, 1, 64, 64)
+        space = gym.make("MultiNormEnv-v0").observation_space
+        qf1, qf2 = sac.SoftQNetwork(1, 1, 64, 64, space), sac.SoftQNetwork(1, 1, 64, 64, space)
         qf1.load_state_dict(ckpt["qf1"])
         qf2.load_state_dict(ckpt["qf2"])
         raw, _ = sac.value_curve(sac.twin_q_min(qf1, qf2, ckpt["last_eval_h"], "cpu"))
