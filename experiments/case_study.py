@@ -29,6 +29,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -62,7 +63,9 @@ def record_value_curve(folder: Path) -> None:
     critic = getattr(script, CRITICS[saved["script"]])
     h_dim = saved["args"]["hypothesis_dim"] if saved["args"]["hypothesis"] else 0
     width = saved["args"].get("hidden_dim", 256)  # files from before --hidden-dim were 256 wide
-    qf1, qf2 = critic(1, 1, h_dim, width), critic(1, 1, h_dim, width)
+    # sac_alh.py's networks see bounded observations scaled, with the bounds as buffers in the file
+    space = [gym.make(saved["args"]["env_id"]).observation_space] if saved["args"].get("scale_bounded_obs") else []
+    qf1, qf2 = critic(1, 1, h_dim, width, *space), critic(1, 1, h_dim, width, *space)
     qf1.load_state_dict(saved["qf1"])
     qf2.load_state_dict(saved["qf2"])
     h = saved["last_eval_h"] if h_dim else None

@@ -62,6 +62,9 @@ def mark_done(folder: Path, config: dict, wall_s: float | None = None, resumed: 
     os.replace(tmp, folder / DONE)
 
 
+FINISH_FAILED = -1000  # run_one's code for a run that ended well but whose ``finish`` raised
+
+
 def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[Path, int | None]:
     """Run `python <argv> --runs-dir folder/runs`, logging to folder/log.txt.
 
@@ -88,9 +91,14 @@ def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[P
         with open(folder / "log.txt", "a") as log:
             code = subprocess.call([sys.executable, *argv, "--runs-dir", str(folder / "runs")],
                                    stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
-        if code == 0:
-            if finish is not None:
+        if code == 0 and finish is not None:
+            try:
                 finish(folder)
+            except Exception as e:  # reported at once as this run's failure, not when the whole grid ends
+                with open(folder / "log.txt", "a") as log:
+                    log.write(f"finishing the run failed: {type(e).__name__}: {e}\n")
+                code = FINISH_FAILED
+        if code == 0:
             mark_done(folder, config, time.time() - start, resumed=bool(checkpoints))
     return folder, code
 
@@ -99,7 +107,8 @@ def report(folder: Path, code: int | None, n: int, total: int) -> None:
     if code is None:
         status = "left to the other command that is running it"
     else:
-        status = "done" if code == 0 else f"FAILED (exit {code}, see {folder / 'log.txt'})"
+        why = "its results could not be recorded" if code == FINISH_FAILED else f"exit {code}"
+        status = "done" if code == 0 else f"FAILED ({why}, see {folder / 'log.txt'})"
     print(f"[{n}/{total}] {folder.name}: {status}", flush=True)
 
 

@@ -1,6 +1,10 @@
 """Figures (PNG) and markdown tables from the case-study results of experiments/case_study.py.
 
     python experiments/plot_case_study.py [--results experiments/results/case_study] [--out DIR]
+    python experiments/plot_case_study.py --results experiments/results/case_study_sac experiments/results/case_study
+
+Several --results folders make one report of all their runs (SAC's grid beside TD3's, say); an agent and
+scheme present in two of them is an error, so no run is counted twice.
 
 Reaching the global maximum s = 480 is an event of single seeds (some seeds of an agent find it,
 others never do), so everything here is reported per seed first, then as a rate over seeds.
@@ -565,16 +569,23 @@ def plot_eval_returns(runs, path: Path):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--results", type=Path, default=DEFAULT_RESULTS)
-    parser.add_argument("--out", type=Path, default=None, help="default: <results>/figures")
+    parser.add_argument("--results", type=Path, nargs="+", default=[DEFAULT_RESULTS],
+                        help="one or more results folders of experiments/case_study.py")
+    parser.add_argument("--out", type=Path, default=None, help="default: <first results folder>/figures")
     parser.add_argument("--value-step", type=int, default=None,
                         help="evaluation step of the value-curve figure (default: the last step all runs share)")
     parser.add_argument("--authors", action=argparse.BooleanOptionalAction, default=True,
                         help="put the authors' published runs beside ours (experiments/reference/authors)")
     opts = parser.parse_args(argv)
-    out = opts.out or opts.results / "figures"
+    out = opts.out or opts.results[0] / "figures"
     out.mkdir(parents=True, exist_ok=True)
-    runs = load_results(opts.results)
+    runs = {}
+    for folder in opts.results:
+        for key, seeds in load_results(folder).items():
+            if key in runs:
+                raise SystemExit(f"plot_case_study.py: error: {key[0]} under the {key[1]} scheme is in two --results "
+                                 f"folders (the second: {folder}); give each agent's runs once")
+            runs[key] = seeds
     authors = {key: seeds for key, seeds in case_study_runs().items() if key in runs} if opts.authors else {}
     step = opts.value_step or budget(runs)
     if not any(step in r["values"] for group in runs.values() for r in group):

@@ -1,4 +1,5 @@
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -73,6 +74,16 @@ def test_tiny_case_study_records_and_plots_every_file(tmp_path):
     plot_case_study.main(["--results", str(results), "--out", str(tmp_path / "plain"), "--no-authors"])
     assert "(authors)" not in (tmp_path / "plain" / "results.md").read_text()
     assert not (tmp_path / "plain" / "authors_curves.png").exists()
+
+    # two results folders make the one report of their runs together; a run in both is refused
+    split = tmp_path / "split"
+    for name in folders:
+        shutil.copytree(results / name, split / name.split("__")[0] / name)
+    merged = tmp_path / "merged"
+    plot_case_study.main(["--results", str(split / "td3"), str(split / "alh-a"), "--out", str(merged), "--no-authors"])
+    assert (merged / "results.md").read_text() == (tmp_path / "plain" / "results.md").read_text()
+    with pytest.raises(SystemExit, match="TD3|td3"):
+        plot_case_study.main(["--results", str(split / "td3"), str(results), "--out", str(merged)])
 
 
 def test_reuse_copies_only_runs_finished_with_the_same_config_and_ignores_output_only_flags(tmp_path):

@@ -204,3 +204,17 @@ def test_a_run_that_another_command_is_running_is_left_to_it(tmp_path):
         assert not folder.exists()  # nothing was cleared, started or marked
     assert common.run_one(folder, ["-c", "pass"], {"x": 1}) == (folder, 0)  # once released, it runs
     assert common.is_done(folder, {"x": 1})
+
+
+def test_a_run_whose_results_cannot_be_recorded_fails_at_once_and_is_not_marked_done(tmp_path, capsys):
+    from experiments import common
+
+    def finish(folder):
+        raise KeyError("scale_obs.center")
+
+    folder = tmp_path / "MultiNormEnv-v0__td3-plain__seed1"
+    assert common.run_one(folder, ["-c", "pass"], {"x": 1}, finish=finish) == (folder, common.FINISH_FAILED)
+    assert not common.is_done(folder, {"x": 1})
+    assert "finishing the run failed: KeyError" in (folder / "log.txt").read_text()
+    assert common.run_all([(folder, ["-c", "pass"], {"x": 1})], 1, finish=finish) == [folder]
+    assert "FAILED (its results could not be recorded" in capsys.readouterr().out
