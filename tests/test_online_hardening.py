@@ -153,7 +153,9 @@ def trained_parts(script, tmp_path):
     script.main(tiny_args(script, tmp_path, adaptive=True))
     saved = torch.load(next(run_dir_of(tmp_path).glob("*.cleanrl_model")), weights_only=True)
     env = gym.make("MultiNormEnv-v0")
-    actor = script.Actor(1, env.action_space, 64)
+    # sac_alh.py's actor sees MultiNormEnv's bounded states scaled (--scale-bounded-obs)
+    scaled = {"obs_space": env.observation_space} if hasattr(script.Args, "scale_bounded_obs") else {}
+    actor = script.Actor(1, env.action_space, 64, **scaled)
     actor.load_state_dict(saved["actor"])
     model = script.HypothesisModel(1, 1, hidden_dim=16)
     model.load_state_dict(saved["hypothesis_model"])
