@@ -1,7 +1,8 @@
 """Figures (PNG) and markdown tables from the case-study results of experiments/case_study.py.
 
     python experiments/plot_case_study.py [--results experiments/results/case_study] [--out DIR]
-    python experiments/plot_case_study.py --results experiments/results/case_study_sac experiments/results/case_study
+    python experiments/plot_case_study.py --results experiments/results/case_study_sac \
+        experiments/results/case_study_30seeds --seeds 10 --out experiments/results/case_study_sac/figures_beside_td3
 
 Several --results folders make one report of all their runs (SAC's grid beside TD3's, say); an agent and
 scheme present in two of them is an error, so no run is counted twice.
@@ -572,6 +573,8 @@ def main(argv=None):
     parser.add_argument("--results", type=Path, nargs="+", default=[DEFAULT_RESULTS],
                         help="one or more results folders of experiments/case_study.py")
     parser.add_argument("--out", type=Path, default=None, help="default: <first results folder>/figures")
+    parser.add_argument("--seeds", type=int, default=None,
+                        help="report only seeds 1 to this (default: every finished seed)")
     parser.add_argument("--value-step", type=int, default=None,
                         help="evaluation step of the value-curve figure (default: the last step all runs share)")
     parser.add_argument("--authors", action=argparse.BooleanOptionalAction, default=True,
@@ -585,7 +588,10 @@ def main(argv=None):
             if key in runs:
                 raise SystemExit(f"plot_case_study.py: error: {key[0]} under the {key[1]} scheme is in two --results "
                                  f"folders (the second: {folder}); give each agent's runs once")
-            runs[key] = seeds
+            runs[key] = [r for r in seeds if opts.seeds is None or r["seed"] <= opts.seeds]
+    runs = {key: seeds for key, seeds in runs.items() if seeds}
+    if not runs:
+        raise SystemExit(f"plot_case_study.py: error: no finished run has a seed from 1 to {opts.seeds}")
     authors = {key: seeds for key, seeds in case_study_runs().items() if key in runs} if opts.authors else {}
     step = opts.value_step or budget(runs)
     if not any(step in r["values"] for group in runs.values() for r in group):

@@ -82,6 +82,10 @@ def test_tiny_case_study_records_and_plots_every_file(tmp_path):
     merged = tmp_path / "merged"
     plot_case_study.main(["--results", str(split / "td3"), str(split / "alh-a"), "--out", str(merged), "--no-authors"])
     assert (merged / "results.md").read_text() == (tmp_path / "plain" / "results.md").read_text()
+    plot_case_study.main(["--results", str(results), "--out", str(merged), "--no-authors", "--seeds", "1"])
+    assert (merged / "results.md").read_text() == (tmp_path / "plain" / "results.md").read_text()
+    with pytest.raises(SystemExit, match="no finished run has a seed from 1 to 0"):
+        plot_case_study.main(["--results", str(results), "--out", str(merged), "--seeds", "0"])
     with pytest.raises(SystemExit, match="TD3|td3"):
         plot_case_study.main(["--results", str(split / "td3"), str(results), "--out", str(merged)])
 
