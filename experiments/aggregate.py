@@ -536,18 +536,17 @@ def authors_comparison_lines(runs, authors) -> list[str]:
         theirs_env = authors_task(env, authors)
         if theirs_env is None:
             continue
-        shared = {v: per[v] for v in per if v in authors[theirs_env]}
-        theirs = {v: authors[theirs_env][v] for v in shared}
+        theirs = {v: authors[theirs_env][v] for v in per if v in authors[theirs_env]}
         compared.append(f"{env} beside their {theirs_env}")
-        for step in comparison_steps(shared, theirs):
-            for variant in sorted(shared):
+        for step in comparison_steps(per, theirs):
+            for variant in sorted(per):
                 plain = variant.split("-")[0] + "-plain"
                 cells = []
-                for group in (shared, theirs):
-                    x = values_at(group[variant], step)
-                    cells.append(f"{x.mean():.1f} ± {x.std():.1f} ({len(x)})")
-                for group in (shared, theirs):
-                    cells.append("–" if variant == plain or plain not in group
+                for group in (per, theirs):
+                    x = values_at(group[variant], step) if variant in group else None
+                    cells.append("–" if x is None else f"{x.mean():.1f} ± {x.std():.1f} ({len(x)})")
+                for group in (per, theirs):
+                    cells.append("–" if variant == plain or plain not in group or variant not in group
                                  else difference_cell(values_at(group[variant], step), values_at(group[plain], step)))
                 lines.append(f"| {env} | {variant} | {step} | " + " | ".join(cells) + " |")
     if not compared:
@@ -555,7 +554,8 @@ def authors_comparison_lines(runs, authors) -> list[str]:
     return lines + ["", "Mean ± std over seeds (number of seeds) of the evaluation return at the steps nearest to "
                         "1/3, 2/3 and all of our budget; 'minus plain': the variant's mean minus the plain agent's of "
                         "the same learner at that step, with a 95% percentile-bootstrap interval (each group's seeds "
-                        f"resampled on their own, {BOOTSTRAP_RESAMPLES} resamples). Tasks: " + "; ".join(compared)
+                        f"resampled on their own, {BOOTSTRAP_RESAMPLES} resamples); '–' in the authors' columns: a "
+                        "variant they did not run (SAC, say). Tasks: " + "; ".join(compared)
                     + ". Theirs are the old gym v3 tasks through mujoco-py, ours Gymnasium's v4: the same task and "
                       "reward, another simulator binding."]
 

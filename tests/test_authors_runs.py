@@ -184,6 +184,12 @@ def test_side_by_side_online_table_on_hand_made_runs():
     assert 20 <= lo <= 40 <= hi <= 60
     assert "EnvA-v4 beside their EnvA-v3" in lines[-1]
     assert aggregate.authors_comparison_lines({"Other-v4": runs["EnvA-v4"]}, authors) == []
+    # variants they did not run (SAC's sweep): our cells and differences, '–' for theirs
+    sac = {"sac-plain": seeds([0, 10, 20], [0, 20, 40]), "sac-alh-a": seeds([0, 30, 60], [0, 50, 80])}
+    rows = [line for line in aggregate.authors_comparison_lines({"EnvA-v4": sac}, authors) if line.startswith("| ")]
+    assert rows[-1] == "| EnvA-v4 | sac-plain | 100 | 30.0 ± 10.0 (2) | – | – | – |"
+    assert rows[-2].startswith("| EnvA-v4 | sac-alh-a | 100 | 70.0 ± 10.0 (2) | – | 40.0 [")
+    assert rows[-2].endswith("] | – |")
 
 
 def test_side_by_side_offline_table_on_hand_made_runs():
