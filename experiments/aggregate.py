@@ -36,6 +36,7 @@ import csv
 import math
 import re
 import sys
+import textwrap
 from collections import defaultdict
 from pathlib import Path
 
@@ -251,8 +252,10 @@ def plot_curves(runs, variants: list[str], path: Path, title: str, xlabel: str =
     cols = min(4, len(envs))
     rows = -(-len(envs) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.3 * rows), squeeze=False)
+    drawn_theirs = False
     for ax, env in zip(axes.flat, envs, strict=False):  # the grid may have spare axes
         theirs, last = authors_task(env, authors), 0
+        drawn_theirs = drawn_theirs or bool(theirs and any(v in authors[theirs] for v in variants))
         for i, variant in enumerate(variants):
             if variant in runs[env]:
                 steps, matrix = curve_matrix(runs[env][variant])
@@ -275,10 +278,11 @@ def plot_curves(runs, variants: list[str], path: Path, title: str, xlabel: str =
         ax.legend(fontsize=7)
     for ax in list(axes.flat)[len(envs):]:
         ax.axis("off")
-    heading = f"{title} (band: half a std over seeds; legend: number of seeds)"
-    if authors:
-        heading += f"\ndashed: the authors' runs ({SOURCE}), mean and 95% interval over their seeds"
-    fig.suptitle(heading, fontsize=9 if authors else None)
+    heading = [f"{title} (band: half a std over seeds; legend: number of seeds)"]
+    if drawn_theirs:
+        heading.append(f"dashed: the authors' runs ({SOURCE}), mean and 95% interval over their seeds")
+    # about 13 characters per inch at font size 9: wrapped, the heading fits a one-panel figure too
+    fig.suptitle("\n".join(textwrap.fill(line, int(13 * 4.5 * cols)) for line in heading), fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
