@@ -13,6 +13,7 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from alh_wrappers import HypothesisModel
 from experiments.common import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -111,3 +112,17 @@ class CommandLine:
 
     def result(self, name):
         return self.futures[name].result()
+
+
+def make_model(**kwargs):
+    """A small HypothesisModel (3-D states, 2-D actions) with fixed initial weights."""
+    torch.manual_seed(0)
+    return HypothesisModel(obs_dim=3, action_dim=2, hypothesis_dim=8, hidden_dim=16, **kwargs)
+
+
+def batch(n=64, seed=1):
+    """n tuples (s, a, r) for make_model's shapes, with r a fixed relation that phi can learn."""
+    g = torch.Generator().manual_seed(seed)
+    s, a = torch.rand(n, 3, generator=g), torch.rand(n, 2, generator=g) * 2 - 1
+    r = (s[:, 0] - a[:, 1]).sin()
+    return s, a, r

@@ -5,18 +5,7 @@ import pytest
 import torch
 
 from alh_wrappers import HypothesisModel, normalize
-
-
-def make_model(**kwargs):
-    torch.manual_seed(0)
-    return HypothesisModel(obs_dim=3, action_dim=2, hypothesis_dim=8, hidden_dim=16, **kwargs)
-
-
-def batch(n=64, seed=1):
-    g = torch.Generator().manual_seed(seed)
-    s, a = torch.rand(n, 3, generator=g), torch.rand(n, 2, generator=g) * 2 - 1
-    r = (s[:, 0] - a[:, 1]).sin()  # a fixed relation that phi can learn
-    return s, a, r
+from tests.conftest import batch, make_model
 
 
 def test_normalize_uses_eps_floor():

@@ -10,9 +10,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from alh_wrappers import HypothesisModel, normalize
+from alh_wrappers import normalize
 from experiments.common import load_script
-from tests.conftest import read_eval_csv, run_dir_of
+from tests.conftest import batch, make_model, read_eval_csv, run_dir_of
 
 TOL = dict(atol=1e-5, rtol=1e-5)
 
@@ -140,17 +140,6 @@ def test_replay_buffer_gathers_rows_and_saves_each_field_on_its_own(request, scr
 
 # ---------------------------------------------------------------------------------------------
 # The hypothesis model's fused paths against the computations written out
-
-
-def make_model(**kwargs):
-    torch.manual_seed(0)
-    return HypothesisModel(obs_dim=3, action_dim=2, hypothesis_dim=8, hidden_dim=16, **kwargs)
-
-
-def batch(n=64, seed=1):
-    g = torch.Generator().manual_seed(seed)
-    s, a = torch.rand(n, 3, generator=g), torch.rand(n, 2, generator=g) * 2 - 1
-    return s, a, (s[:, 0] - a[:, 1]).sin()
 
 
 def reference_embeddings(model, x):
