@@ -37,8 +37,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from envs import VALUE_GRID, value_curve  # noqa: E402
 from experiments.common import ROOT, is_done, load_script, run_all, run_dir_inside  # noqa: E402
 
-AGENTS = {"td3": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"],
-          "sac": ["--no-hypothesis"], "sac-alh-g": [], "sac-alh-a": ["--adaptive"]}
+
+def base_agent(agent: str) -> str:
+    """The plain learner an agent builds on: TD3, or SAC for the SAC agents."""
+    return "sac" if agent.startswith("sac") else "td3"
+
+
+BASE_AGENTS = {"td3": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"],
+               "sac": ["--no-hypothesis"], "sac-alh-g": [], "sac-alh-a": ["--adaptive"]}
+# The input scale each agent's script does not default to, as an agent of its own whose folder, done.json and
+# argv say so: td3_alh.py feeds raw states by default (the authors'), sac_alh.py scaled ones (docs/design.md).
+OTHER_SCALE = {"td3": ("scaled", "--scale-bounded-obs"), "sac": ("raw", "--no-scale-bounded-obs")}
+AGENTS = {**BASE_AGENTS, **{f"{agent}-{OTHER_SCALE[base_agent(agent)][0]}": [*flags, OTHER_SCALE[base_agent(agent)][1]]
+                            for agent, flags in BASE_AGENTS.items()}}
 AGENT_SCRIPTS = {agent: "sac_alh" if agent.startswith("sac") else "td3_alh" for agent in AGENTS}
 DEFAULT_AGENTS = ["td3", "alh-g", "alh-a"]  # the paper's grid
 CRITICS = {"td3_alh": "QNetwork", "sac_alh": "SoftQNetwork"}  # each script's critic class

@@ -44,7 +44,7 @@ from PIL import Image  # noqa: E402  (a dependency of matplotlib)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from envs import GLOBAL_MAXIMUM, multinorm_reward  # noqa: E402
 from experiments.authors_runs import CASE_STUDY_STEPS, SOURCE, case_study_runs  # noqa: E402
-from experiments.case_study import AGENTS, DEFAULT_RESULTS, SCHEMES  # noqa: E402
+from experiments.case_study import AGENTS, DEFAULT_RESULTS, SCHEMES, base_agent  # noqa: E402
 
 LABELS = {"td3": "TD3", "alh-g": "ALH-g", "alh-a": "ALH-a", "sac": "SAC", "sac-alh-g": "SAC ALH-g",
           "sac-alh-a": "SAC ALH-a"}
@@ -66,11 +66,6 @@ VALUE_PEAK_STEPS = (50_000, 100_000)  # where the value-peak table compares ours
 DPI = 100
 FOLDER = re.compile(r"^(?P<agent>[\w-]+)__(?P<scheme>[\w-]+)__seed(?P<seed>\d+)$")
 STEP_FORMAT = FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if abs(x) >= 1e6 else f"{x / 1000:g}k")
-
-
-def base_agent(agent: str) -> str:
-    """The plain learner an ALH agent is compared with: TD3, or SAC for the SAC agents."""
-    return "sac" if agent.startswith("sac") else "td3"
 
 
 def read_eval_csv(path: Path):
