@@ -18,16 +18,19 @@ import torch.nn.functional as F
 import tyro
 from tqdm import tqdm
 
-import envs as alh_envs  # noqa: F401  (importing it registers MultiNormEnv-v0)
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
 from cleanrl_alh.run_files import (
     ConfigError,
     check_finite,
     check_ranges,
     check_same_flags,
+    env_spec,
     flag,
+    is_multinorm,
     load_checkpoint,
+    multinorm_value_curve,
     non_negative,
+    obs_scaling,
     open_writer,
     positive,
     restore_envs,
@@ -39,7 +42,6 @@ from cleanrl_alh.run_files import (
     write_npz,
     write_value_curves,
 )
-from envs import VALUE_GRID, value_curve
 
 
 @dataclass
@@ -88,6 +90,11 @@ class Args:
     """treat time-limit truncation as terminal (the authors' setting); default: bootstrap through it"""
     hidden_dim: int = 256
     """width of the two hidden layers of the actor and the critic (the authors' case study: 64)"""
+    scale_bounded_obs: bool = False
+    """map each observation dimension whose Box has both bounds finite onto [-1, 1] before anything sees it
+    (replay buffer, actor, critic and the hypothesis model: docs/design.md); dimensions without them, all of
+    MuJoCo's, pass unchanged. Saved evaluation states and value curves stay in raw states. Off: the raw
+    states of the authors (on MultiNormEnv, s in [0, 600])"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -198,11 +205,9 @@ def check_args(args: Args) -> None:
             raise ConfigError(f"--mini-batch-size must be in [1, --batch-size = {args.batch_size}], got {b_mini}.")
         if args.batch_size < 3:
             raise ConfigError("--batch-size must be at least 3 with hypotheses (the weak model splits the batch).")
-    if args.env_id not in gym.registry:
-        raise ConfigError(f"unknown environment id {args.env_id!r}: pick a registered id such as "
-                          "'Hopper-v4' or 'MultiNormEnv-v0' (see gymnasium.registry).")
+    env_spec(args.env_id)  # an unknown id, or a module:id whose module does not import: one sentence
     for name in ("bias_scheme", "save_value_curves"):
-        if getattr(args, name) and gym.spec(args.env_id).entry_point != "envs.multinorm:MultiNormEnv":
+        if getattr(args, name) and not is_multinorm(args.env_id):
             raise ConfigError(f"{flag(name)} only applies to MultiNormEnv-v0, not {args.env_id!r}.")
     if args.capture_video:
         try:
@@ -216,12 +221,14 @@ def mini_batch_size(args: Args) -> int:
 
 
 def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
-             reset_hypothesis=True):
+             reset_hypothesis=True, scaling=None):
     def thunk():
         kwargs = dict(env_kwargs or {})
         if capture_video and idx == 0:
             kwargs["render_mode"] = "rgb_array"
         env = gym.make(env_id, **kwargs)
+        if scaling is not None:  # --scale-bounded-obs: buffer, networks and hypothesis model all see scaled states
+            env = scaling.wrap(env)
         if capture_video and idx == 0:
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
         env = gym.wrappers.RecordEpisodeStatistics(env)
@@ -269,9 +276,10 @@ class Actor(nn.Module):
 
 
 class ReplayBuffer:
-    """Preallocated on the training device: adding and sampling never allocate on the host. It stores raw
-    states; the hypotheses for training come from localization. A row holds a whole transition, its fields
-    side by side, so that adding is one write and sampling one gather (the fields are views of it)."""
+    """Preallocated on the training device: adding and sampling never allocate on the host. It stores the
+    env's states without h' (scaled with --scale-bounded-obs); the hypotheses for training come from
+    localization. A row holds a whole transition, its fields side by side, so that adding is one write and
+    sampling one gather (the fields are views of it)."""
 
     def __init__(self, capacity, obs_dim, action_dim, device):
         self.capacity, self.pos, self.size = capacity, 0, 0
@@ -305,12 +313,13 @@ class ReplayBuffer:
             self.rows[: self.size, self.columns[name]] = tensor.to(self.rows.device)
 
 
-def evaluate(actor, model, args, device, eval_seed, capture_states=False):
+def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None):
     """Deterministic episodes from a fresh env; h' starts at the live h_0 in every episode (in the first
     one only with --authors-rollout) and adapts after each step unless --no-adaptation.
-    Returns (returns, visited states, last h')."""
+    Returns (returns, visited raw states, last h'); ``scaling``: the run's --scale-bounded-obs map, or None."""
     env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,
-                   reset_hypothesis=not args.authors_rollout)()
+                   reset_hypothesis=not args.authors_rollout, scaling=scaling)()
+    raw = (lambda x: x) if scaling is None else scaling.raw
     obs_dim = env.unwrapped.observation_space.shape[0]
     # Under the bias scheme only training starts in U(200, 260); evaluation starts from U(0, 600).
     options = {"init_range": (0.0, 600.0)} if args.bias_scheme else None
@@ -318,7 +327,7 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False):
     actor.eval()
     for episode in range(args.eval_episodes):
         obs, _ = env.reset(seed=eval_seed + episode, options=options)
-        done, episode_return, episode_states = False, 0.0, [obs[:obs_dim]]
+        done, episode_return, episode_states = False, 0.0, [raw(obs[:obs_dim])]
         while not done:
             with torch.no_grad():
                 o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
@@ -326,7 +335,7 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False):
                 action = actor(o[:, :obs_dim], h)[0].cpu().numpy()
             obs, reward, terminated, truncated, _ = env.step(action.clip(env.action_space.low, env.action_space.high))
             episode_return += float(reward)
-            episode_states.append(obs[:obs_dim])
+            episode_states.append(raw(obs[:obs_dim]))
             done = terminated or truncated
         returns.append(episode_return)
         states.append(np.stack(episode_states) if capture_states else None)
@@ -337,11 +346,13 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False):
     return returns, states, last_h
 
 
-def critic_values(qf, h, device):
-    """Q(s, a, h) as a function of numpy states and actions, without gradients (what the value curve reads);
-    ``h``: one hypothesis given to every row, or None."""
+def critic_values(qf, h, device, scaling=None):
+    """Q(s, a, h) as a function of numpy raw states and actions, without gradients (what the value curve
+    reads); ``h``: one hypothesis given to every row, or None; ``scaling``: the run's --scale-bounded-obs map,
+    applied to the states first, or None."""
     def q(s, a):
         with torch.no_grad():
+            s = s if scaling is None else scaling(s)
             s, a = (torch.as_tensor(x, dtype=torch.float32, device=device) for x in (s, a))
             hs = None if h is None else h.to(device).reshape(1, -1).expand(len(s), -1)
             return qf(s, a, hs).cpu().numpy()
@@ -371,7 +382,7 @@ def check_env_spaces(env_id, env_kwargs):
                           "(Box) action space.")
     if not (isinstance(obs_space, gym.spaces.Box) and len(obs_space.shape) == 1):
         raise ConfigError(f"{env_id} has observation space {obs_space}; this script needs a flat Box.")
-    return obs_space.shape[0], act_space
+    return obs_space, act_space
 
 
 def main(args: Args):
@@ -386,7 +397,8 @@ def main(args: Args):
         run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     run_dir = os.path.join(args.runs_dir, run_name)
     env_kwargs = {"init_range": (200.0, 260.0)} if args.bias_scheme else {}
-    obs_dim, action_space = check_env_spaces(args.env_id, env_kwargs)
+    obs_space, action_space = check_env_spaces(args.env_id, env_kwargs)
+    obs_dim, scaling = obs_space.shape[0], obs_scaling(obs_space, args.scale_bounded_obs)
 
     if args.track:
         try:
@@ -418,7 +430,8 @@ def main(args: Args):
     # env setup: SAME_STEP autoreset, so that every step is one real transition and the true final
     # observation of an episode arrives in infos["final_obs"].
     envs = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id, args.seed, 0, args.capture_video, run_dir, model, args.adaptive, env_kwargs)],
+        [make_env(args.env_id, args.seed, 0, args.capture_video, run_dir, model, args.adaptive, env_kwargs,
+                  scaling=scaling)],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
     action_low, action_high = envs.single_action_space.low, envs.single_action_space.high
@@ -576,7 +589,7 @@ def main(args: Args):
         if (global_step + 1) % args.eval_frequency == 0:
             step = global_step + 1
             returns, states, last_h = evaluate(actor, model, args, device, args.seed + 100_000 + step,
-                                               args.save_eval_states)
+                                               args.save_eval_states, scaling)
             if last_h is not None:  # a tensor: the saved model holds tensors only (weights_only=True loads it)
                 last_eval_h = torch.as_tensor(last_h)
             eval_rows.append({"step": step, "returns": returns})
@@ -588,8 +601,8 @@ def main(args: Args):
                 write_npz(os.path.join(run_dir, "eval_states.npz"),
                           {f"step{k}_episode{i}": v for k, eps in eval_states.items() for i, v in enumerate(eps)})
             if args.save_value_curves:  # reads the critic only: no random numbers, nothing else changes
-                value_curves[step] = value_curve(critic_values(qf1, last_eval_h, device))
-                write_value_curves(os.path.join(run_dir, "value_curves.npz"), VALUE_GRID, value_curves)
+                value_curves[step] = multinorm_value_curve(critic_values(qf1, last_eval_h, device, scaling))
+                write_value_curves(os.path.join(run_dir, "value_curves.npz"), value_curves)
             progress.write(f"step={step} eval_return={np.mean(returns):.2f} +- {np.std(returns):.2f}")
 
         if args.checkpoint_frequency and (global_step + 1) % args.checkpoint_frequency == 0:
@@ -621,7 +634,8 @@ def evaluate_checkpoint(args: Args):
                     "seed": args.seed, "evaluate_checkpoint": args.evaluate_checkpoint})
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
     env_kwargs = {"init_range": (200.0, 260.0)} if saved.bias_scheme else {}
-    obs_dim, action_space = check_env_spaces(saved.env_id, env_kwargs)
+    obs_space, action_space = check_env_spaces(saved.env_id, env_kwargs)
+    obs_dim = obs_space.shape[0]
     h_dim = saved.hypothesis_dim if saved.hypothesis else 0
     actor = Actor(obs_dim, action_space, h_dim, saved.hidden_dim).to(device)
     actor.load_state_dict(ckpt["actor"])
@@ -630,7 +644,8 @@ def evaluate_checkpoint(args: Args):
         model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=saved.hypothesis_dim,
                                 hidden_dim=saved.hypothesis_hidden_dim).to(device)
         model.load_state_dict(ckpt["hypothesis_model"])
-    returns, _, _ = evaluate(actor, model, saved, device, args.seed + 200_000)
+    returns, _, _ = evaluate(actor, model, saved, device, args.seed + 200_000,
+                             scaling=obs_scaling(obs_space, saved.scale_bounded_obs))
     mode = "no hypothesis" if model is None else ("adaptive h'" if saved.adaptation else "fixed h_0")
     print(f"{args.evaluate_checkpoint}: {saved.env_id}, {len(returns)} episodes, {mode}: "
           f"mean return {np.mean(returns):.2f} +- {np.std(returns):.2f}")

@@ -1,6 +1,7 @@
 """Run plumbing that every agent script needs, kept in one place as CleanRL keeps its buffers and
-evals in cleanrl_utils: one-sentence errors, atomic writes, checkpoint and model files, the eval
-CSV, the TensorBoard writer of a (possibly resumed) run, and snapshots of a vector env.
+evals in cleanrl_utils: one-sentence errors, environment ids, the scaling of bounded observations,
+atomic writes, checkpoint and model files, the eval CSV, the TensorBoard writer of a (possibly
+resumed) run, and snapshots of a vector env.
 
 The algorithms stay in the scripts; nothing here knows about TD3, DDPG or hypotheses.
 """
@@ -10,6 +11,7 @@ from __future__ import annotations
 import copy
 import csv
 import dataclasses
+import importlib
 import io
 import os
 import pickle
@@ -17,6 +19,7 @@ import tempfile
 from collections.abc import Callable, Iterable
 
 import cloudpickle
+import gymnasium as gym
 import numpy as np
 import torch
 from torch.utils.tensorboard import SummaryWriter
@@ -59,6 +62,79 @@ def check_same_flags(args, saved: dict, run_control: set[str]) -> None:
     if differ:
         raise ConfigError("the flags " + ", ".join(map(flag, differ))
                           + " differ from the checkpoint's; pass the same values to resume it.")
+
+
+MULTINORM_ID, MULTINORM_ENTRY_POINT = "MultiNormEnv-v0", "envs.multinorm:MultiNormEnv"
+
+
+def env_spec(env_id: str) -> gym.envs.registration.EnvSpec:
+    """The registered spec of ``env_id``, found as ``gym.make`` finds it: ``my_pkg:MyEnv-v0`` imports
+    ``my_pkg`` (which registers ``MyEnv-v0``) first. The project's ``MultiNormEnv-v0`` is registered by
+    importing its ``envs`` package here, on first use only, so that a copied script runs beside a
+    research repository's own ``envs`` package on any other environment."""
+    module, _, name = env_id.rpartition(":")
+    try:
+        if module:
+            importlib.import_module(module)
+        elif name == MULTINORM_ID and name not in gym.registry:
+            importlib.import_module("envs")
+    except Exception as e:
+        what = f"module {module!r} of --env-id {env_id!r}" if module else "the project's envs package"
+        raise ConfigError(f"cannot import {what} ({type(e).__name__}: {e}); check that it is importable from "
+                          "here (installed, or on PYTHONPATH).") from None
+    if name not in gym.registry:
+        hint = f" (importing {module!r} did not register it)" if module else ""
+        raise ConfigError(f"unknown environment id {name!r}{hint}: pick a registered id such as 'Hopper-v4' or "
+                          "'MultiNormEnv-v0', or 'my_module:MyEnv-v0' for an env that my_module registers.")
+    return gym.spec(name)
+
+
+def is_multinorm(env_id: str) -> bool:
+    """Whether ``env_id`` (registered: see ``env_spec``) is the paper's case-study environment."""
+    return env_spec(env_id).entry_point == MULTINORM_ENTRY_POINT
+
+
+class BoundedObsScaling:
+    """x -> (x - centre) / half_range on the observation dimensions whose Box has both bounds finite,
+    mapping them onto [-1, 1]; the other dimensions pass unchanged ((x - 0) / 1 == x exactly), in float32.
+    ``wrap(env)`` puts it around an env as gymnasium's ``TransformObservation``; ``raw(y)`` maps back.
+
+    Written here rather than with gymnasium's ``RescaleObservation`` (g x + b): (x - c) / h is exact at
+    the bounds, where g x + b is off by a rounding for most values (and at 600 lands on 1 only by luck),
+    and it gives bit for bit the inputs that sac_alh.py's networks computed when they scaled themselves.
+
+    Example:
+        >>> scaling = BoundedObsScaling(gym.spaces.Box(np.array([0.0, -np.inf]), np.array([600.0, np.inf])))
+        >>> scaling(np.array([0.0, 5.0])).tolist(), scaling(np.array([450.0, -2.5])).tolist()
+        ([-1.0, 5.0], [0.5, -2.5])
+    """
+
+    def __init__(self, space: gym.spaces.Box):
+        low, high = space.low.astype(np.float64), space.high.astype(np.float64)
+        self.bounded = np.isfinite(low) & np.isfinite(high)
+        finite_low, finite_high = np.where(self.bounded, low, -1.0), np.where(self.bounded, high, 1.0)
+        self.centre = ((finite_high + finite_low) / 2).astype(np.float32)  # 0 where unbounded
+        self.half_range = ((finite_high - finite_low) / 2).astype(np.float32)  # 1 where unbounded
+        self.space = gym.spaces.Box(np.where(self.bounded, -1.0, low).astype(np.float32),
+                                    np.where(self.bounded, 1.0, high).astype(np.float32), dtype=np.float32)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return (np.asarray(x, dtype=np.float32) - self.centre) / self.half_range
+
+    def raw(self, y: np.ndarray) -> np.ndarray:
+        """The raw observation of a scaled one (equal up to a float32 rounding: 3e-5 on [0, 600])."""
+        return np.asarray(y, dtype=np.float32) * self.half_range + self.centre
+
+    def wrap(self, env: gym.Env) -> gym.Env:
+        return gym.wrappers.TransformObservation(env, self, self.space)
+
+
+def obs_scaling(space: gym.spaces.Box, enabled: bool) -> BoundedObsScaling | None:
+    """The scaling of ``--scale-bounded-obs``, or None where it is off or would change nothing (no
+    dimension with both bounds finite, as on MuJoCo): then the env and every number stay exactly raw."""
+    if not enabled or not (np.isfinite(space.low) & np.isfinite(space.high)).any():
+        return None
+    return BoundedObsScaling(space)
 
 
 def save_atomically(obj, path: str) -> None:
@@ -171,11 +247,21 @@ def write_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
     save_atomically(buffer.getvalue(), path)
 
 
-def write_value_curves(path: str, grid: np.ndarray, curves: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
-    """value_curves.npz, atomically: ``grid`` (G,), ``steps`` (E,), ``raw`` and ``normalised`` (E, G) from
-    ``curves`` = {evaluation step: (raw values, normalised values) over the grid}."""
+def multinorm_value_curve(q: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(raw, normalised) values of ``q`` over MultiNormEnv's VALUE_GRID (``envs.value_curve``: the paper's
+    value monitoring). The project's ``envs`` package is imported here, where a run needs it."""
+    from envs import VALUE_GRID, value_curve
+
+    return value_curve(q, VALUE_GRID)
+
+
+def write_value_curves(path: str, curves: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
+    """value_curves.npz, atomically: ``grid`` (G,), MultiNormEnv's VALUE_GRID, ``steps`` (E,), ``raw`` and
+    ``normalised`` (E, G) from ``curves`` = {evaluation step: ``multinorm_value_curve`` of that step}."""
+    from envs import VALUE_GRID
+
     steps = sorted(curves)
-    write_npz(path, {"grid": np.asarray(grid), "steps": np.array(steps, dtype=np.int64),
+    write_npz(path, {"grid": np.asarray(VALUE_GRID), "steps": np.array(steps, dtype=np.int64),
                      "raw": np.stack([curves[k][0] for k in steps]),
                      "normalised": np.stack([curves[k][1] for k in steps])})
 

@@ -18,16 +18,19 @@ import torch.nn.functional as F
 import tyro
 from tqdm import tqdm
 
-import envs as alh_envs  # noqa: F401  (importing it registers MultiNormEnv-v0)
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
 from cleanrl_alh.run_files import (
     ConfigError,
     check_finite,
     check_ranges,
     check_same_flags,
+    env_spec,
     flag,
+    is_multinorm,
     load_checkpoint,
+    multinorm_value_curve,
     non_negative,
+    obs_scaling,
     open_writer,
     positive,
     restore_envs,
@@ -39,7 +42,6 @@ from cleanrl_alh.run_files import (
     write_npz,
     write_value_curves,
 )
-from envs import VALUE_GRID, value_curve
 
 
 @dataclass
@@ -96,10 +98,12 @@ class Args:
     hidden_dim: int = 256
     """width of the two hidden layers of the actor and the soft Q networks (the authors' case study: 64)"""
     scale_bounded_obs: bool = True
-    """the actor and soft Q networks see each observation dimension with finite Box bounds mapped onto [-1, 1]
-    (dimensions without them, all of MuJoCo's, pass unchanged); off: raw states, as CleanRL's SAC. Why: on
-    MultiNormEnv (s in [0, 600]) the tanh-bounded log-std head of a fresh actor saturates at -5 or 2 for
-    most states, where it has no gradient, and at -5 the autotuned alpha grows without bound"""
+    """map each observation dimension whose Box has both bounds finite onto [-1, 1] before anything sees it
+    (replay buffer, actor, soft Q networks and the hypothesis model: docs/design.md); dimensions without them,
+    all of MuJoCo's, pass unchanged; saved evaluation states and value curves stay in raw states. Off: raw
+    states, as CleanRL's SAC. Why on: on MultiNormEnv (s in [0, 600]) the tanh-bounded log-std head of a fresh
+    actor saturates at -5 or 2 for most states, where it has no gradient, and at -5 the autotuned alpha grows
+    without bound"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -213,11 +217,9 @@ def check_args(args: Args) -> None:
             raise ConfigError(f"--mini-batch-size must be in [1, --batch-size = {args.batch_size}], got {b_mini}.")
         if args.batch_size < 3:
             raise ConfigError("--batch-size must be at least 3 with hypotheses (the weak model splits the batch).")
-    if args.env_id not in gym.registry:
-        raise ConfigError(f"unknown environment id {args.env_id!r}: pick a registered id such as "
-                          "'Hopper-v4' or 'MultiNormEnv-v0' (see gymnasium.registry).")
+    env_spec(args.env_id)  # an unknown id, or a module:id whose module does not import: one sentence
     for name in ("bias_scheme", "save_value_curves"):
-        if getattr(args, name) and gym.spec(args.env_id).entry_point != "envs.multinorm:MultiNormEnv":
+        if getattr(args, name) and not is_multinorm(args.env_id):
             raise ConfigError(f"{flag(name)} only applies to MultiNormEnv-v0, not {args.env_id!r}.")
     if args.capture_video:
         try:
@@ -231,12 +233,14 @@ def mini_batch_size(args: Args) -> int:
 
 
 def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
-             reset_hypothesis=True):
+             reset_hypothesis=True, scaling=None):
     def thunk():
         kwargs = dict(env_kwargs or {})
         if capture_video and idx == 0:
             kwargs["render_mode"] = "rgb_array"
         env = gym.make(env_id, **kwargs)
+        if scaling is not None:  # --scale-bounded-obs: buffer, networks and hypothesis model all see scaled states
+            env = scaling.wrap(env)
         if capture_video and idx == 0:
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
         env = gym.wrappers.RecordEpisodeStatistics(env)
@@ -249,40 +253,14 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
 
 
 # ALGO LOGIC: initialize agent here:
-class BoundedObsScale(nn.Module):
-    """Maps the dimensions of a Box with both bounds finite onto [-1, 1]; the others pass unchanged (exactly:
-    (x - 0) / 1 == x in floating point)."""
-
-    def __init__(self, obs_space: gym.spaces.Box):
-        super().__init__()
-        bounded = np.isfinite(obs_space.low) & np.isfinite(obs_space.high)
-        low, high = np.where(bounded, obs_space.low, -1.0), np.where(bounded, obs_space.high, 1.0)
-        center, half_range = (high + low) / 2.0, (high - low) / 2.0
-        self.register_buffer("center", torch.tensor(center, dtype=torch.float32))
-        self.register_buffer("half_range", torch.tensor(half_range, dtype=torch.float32))
-
-    def forward(self, x):
-        return (x - self.center) / self.half_range
-
-
-def obs_scaling(obs_space: gym.spaces.Box | None) -> nn.Module:
-    """BoundedObsScale where ``obs_space`` has a bounded dimension; nn.Identity where it has none, or is None
-    (--no-scale-bounded-obs), so that MuJoCo's unbounded observations cost no extra operator."""
-    if obs_space is None or not (np.isfinite(obs_space.low) & np.isfinite(obs_space.high)).any():
-        return nn.Identity()
-    return BoundedObsScale(obs_space)
-
-
 class SoftQNetwork(nn.Module):
-    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256, obs_space=None):
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):
         super().__init__()
-        self.scale_obs = obs_scaling(obs_space)
         self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc3 = nn.Linear(hidden_dim, 1)
 
     def forward(self, x, a, h=None):
-        x = self.scale_obs(x)
         x = torch.cat([x, a] if h is None else [x, h, a], 1)
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
@@ -295,9 +273,8 @@ LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 
 
 class Actor(nn.Module):
-    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256, obs_space=None):
+    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256):
         super().__init__()
-        self.scale_obs = obs_scaling(obs_space)
         self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc_mean = nn.Linear(hidden_dim, action_space.shape[0])
@@ -309,7 +286,6 @@ class Actor(nn.Module):
                                                          dtype=torch.float32))
 
     def forward(self, x, h=None):
-        x = self.scale_obs(x)
         x = x if h is None else torch.cat([x, h], 1)
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
@@ -365,7 +341,8 @@ def temperature_loss(actor, log_alpha, s, h, target_entropy):
 
 class ReplayBuffer:
     """Preallocated tensors on the training device: adding and sampling never allocate on the host.
-    It stores raw states; the hypotheses for training come from localization."""
+    It stores the env's states without h' (scaled with --scale-bounded-obs); the hypotheses for training come
+    from localization."""
 
     def __init__(self, capacity, obs_dim, action_dim, device):
         self.capacity, self.pos, self.size = capacity, 0, 0
@@ -397,12 +374,13 @@ class ReplayBuffer:
             self.data[name][: self.size] = tensor.to(self.data[name].device)
 
 
-def evaluate(actor, model, args, device, eval_seed, capture_states=False):
+def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None):
     """Deterministic episodes (tanh of the policy's mean) from a fresh env; h' starts at the live h_0 in every
     episode (in the first one only with --authors-rollout) and adapts after each step unless --no-adaptation.
-    Returns (returns, visited states, last h')."""
+    Returns (returns, visited raw states, last h'); ``scaling``: the run's --scale-bounded-obs map, or None."""
     env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,
-                   reset_hypothesis=not args.authors_rollout)()
+                   reset_hypothesis=not args.authors_rollout, scaling=scaling)()
+    raw = (lambda x: x) if scaling is None else scaling.raw
     obs_dim = env.unwrapped.observation_space.shape[0]
     # Under the bias scheme only training starts in U(200, 260); evaluation starts from U(0, 600).
     options = {"init_range": (0.0, 600.0)} if args.bias_scheme else None
@@ -410,7 +388,7 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False):
     actor.eval()
     for episode in range(args.eval_episodes):
         obs, _ = env.reset(seed=eval_seed + episode, options=options)
-        done, episode_return, episode_states = False, 0.0, [obs[:obs_dim]]
+        done, episode_return, episode_states = False, 0.0, [raw(obs[:obs_dim])]
         while not done:
             with torch.no_grad():
                 o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
@@ -418,7 +396,7 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False):
                 action = actor.deterministic_action(o[:, :obs_dim], h)[0].cpu().numpy()
             obs, reward, terminated, truncated, _ = env.step(action)
             episode_return += float(reward)
-            episode_states.append(obs[:obs_dim])
+            episode_states.append(raw(obs[:obs_dim]))
             done = terminated or truncated
         returns.append(episode_return)
         states.append(np.stack(episode_states) if capture_states else None)
@@ -429,11 +407,13 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False):
     return returns, states, last_h
 
 
-def twin_q_min(qf1, qf2, h, device):
-    """min(Q1, Q2)(s, a, h) as a function of numpy states and actions, without gradients (what the value
-    curve reads); ``h``: one hypothesis given to every row, or None."""
+def twin_q_min(qf1, qf2, h, device, scaling=None):
+    """min(Q1, Q2)(s, a, h) as a function of numpy raw states and actions, without gradients (what the value
+    curve reads); ``h``: one hypothesis given to every row, or None; ``scaling``: the run's --scale-bounded-obs
+    map, applied to the states first, or None."""
     def q(s, a):
         with torch.no_grad():
+            s = s if scaling is None else scaling(s)
             s, a = (torch.as_tensor(x, dtype=torch.float32, device=device) for x in (s, a))
             hs = None if h is None else h.to(device).reshape(1, -1).expand(len(s), -1)
             return torch.min(qf1(s, a, hs), qf2(s, a, hs)).cpu().numpy()
@@ -444,10 +424,9 @@ def build_agent(args, obs_space, action_space, device):
     """The actor and the two soft Q networks for the environment's own (unwrapped) observation space."""
     obs_dim = obs_space.shape[0]
     h_dim = args.hypothesis_dim if args.hypothesis else 0
-    scaled = obs_space if args.scale_bounded_obs else None
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim, scaled).to(device)
-    qf1 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim, scaled).to(device)
-    qf2 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim, scaled).to(device)
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)
+    qf1 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
+    qf2 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
     return actor, qf1, qf2
 
 
@@ -479,7 +458,7 @@ def main(args: Args):
     run_dir = os.path.join(args.runs_dir, run_name)
     env_kwargs = {"init_range": (200.0, 260.0)} if args.bias_scheme else {}
     obs_space, action_space = check_env_spaces(args.env_id, env_kwargs)
-    obs_dim = obs_space.shape[0]
+    obs_dim, scaling = obs_space.shape[0], obs_scaling(obs_space, args.scale_bounded_obs)
 
     if args.track:
         try:
@@ -511,7 +490,8 @@ def main(args: Args):
     # env setup: SAME_STEP autoreset, so that every step is one real transition and the true final
     # observation of an episode arrives in infos["final_obs"].
     envs = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id, args.seed, 0, args.capture_video, run_dir, model, args.adaptive, env_kwargs)],
+        [make_env(args.env_id, args.seed, 0, args.capture_video, run_dir, model, args.adaptive, env_kwargs,
+                  scaling=scaling)],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
 
@@ -700,7 +680,7 @@ def main(args: Args):
         if (global_step + 1) % args.eval_frequency == 0:
             step = global_step + 1
             returns, states, last_h = evaluate(actor, model, args, device, args.seed + 100_000 + step,
-                                               args.save_eval_states)
+                                               args.save_eval_states, scaling)
             if last_h is not None:  # a tensor: the saved model holds tensors only (weights_only=True loads it)
                 last_eval_h = torch.as_tensor(last_h)
             eval_rows.append({"step": step, "returns": returns})
@@ -712,8 +692,8 @@ def main(args: Args):
                 write_npz(os.path.join(run_dir, "eval_states.npz"),
                           {f"step{k}_episode{i}": v for k, eps in eval_states.items() for i, v in enumerate(eps)})
             if args.save_value_curves:  # reads the critics only: no random numbers, nothing else changes
-                value_curves[step] = value_curve(twin_q_min(qf1, qf2, last_eval_h, device))
-                write_value_curves(os.path.join(run_dir, "value_curves.npz"), VALUE_GRID, value_curves)
+                value_curves[step] = multinorm_value_curve(twin_q_min(qf1, qf2, last_eval_h, device, scaling))
+                write_value_curves(os.path.join(run_dir, "value_curves.npz"), value_curves)
             progress.write(f"step={step} eval_return={np.mean(returns):.2f} +- {np.std(returns):.2f}")
 
         if args.checkpoint_frequency and (global_step + 1) % args.checkpoint_frequency == 0:
@@ -756,7 +736,8 @@ def evaluate_checkpoint(args: Args):
         model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=saved.hypothesis_dim,
                                 hidden_dim=saved.hypothesis_hidden_dim).to(device)
         model.load_state_dict(ckpt["hypothesis_model"])
-    returns, _, _ = evaluate(actor, model, saved, device, args.seed + 200_000)
+    returns, _, _ = evaluate(actor, model, saved, device, args.seed + 200_000,
+                             scaling=obs_scaling(obs_space, saved.scale_bounded_obs))
     mode = "no hypothesis" if model is None else ("adaptive h'" if saved.adaptation else "fixed h_0")
     print(f"{args.evaluate_checkpoint}: {saved.env_id}, {len(returns)} episodes, {mode}: "
           f"mean return {np.mean(returns):.2f} +- {np.std(returns):.2f}")

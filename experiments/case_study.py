@@ -8,8 +8,8 @@ the non-bias and the bias scheme, each run one process of td3_alh.py; on request
     python experiments/case_study.py --agents sac sac-alh-g sac-alh-a --schemes non-bias --seeds 10 --results DIR
     python experiments/plot_case_study.py             # figures and tables from the results
 
-The authors' case-study configuration (SPEC.md, their run_experiments_toy.sh and main_toy.py):
-actor, critics, M and phi all 64 wide, truncation at the 100-step limit stored as terminal,
+The authors' case-study configuration (docs/design.md#case-study-configuration, their run_experiments_toy.sh
+and main_toy.py): actor, critics, M and phi all 64 wide, truncation at the 100-step limit stored as terminal,
 B = 512, B_mini = 128, 25k random warm-up steps, evaluation every 5000 steps over 10 episodes from
 U(0, 600). --cleanrl-width runs the same grid with CleanRL's 256-wide actor and critics and
 bootstrapping through truncation instead, for comparison. One torch thread per process (the fast
@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from cleanrl_alh.run_files import obs_scaling  # noqa: E402
 from envs import VALUE_GRID, value_curve  # noqa: E402
 from experiments.common import ROOT, is_done, load_script, run_all, run_dir_inside  # noqa: E402
 
@@ -74,13 +75,14 @@ def record_value_curve(folder: Path) -> None:
     critic = getattr(script, CRITICS[saved["script"]])
     h_dim = saved["args"]["hypothesis_dim"] if saved["args"]["hypothesis"] else 0
     width = saved["args"].get("hidden_dim", 256)  # files from before --hidden-dim were 256 wide
-    # sac_alh.py's networks see bounded observations scaled, with the bounds as buffers in the file
-    space = [gym.make(saved["args"]["env_id"]).observation_space] if saved["args"].get("scale_bounded_obs") else []
-    qf1, qf2 = critic(1, 1, h_dim, width, *space), critic(1, 1, h_dim, width, *space)
+    qf1, qf2 = critic(1, 1, h_dim, width), critic(1, 1, h_dim, width)
     qf1.load_state_dict(saved["qf1"])
     qf2.load_state_dict(saved["qf2"])
     h = saved["last_eval_h"] if h_dim else None
-    raw, normalised = value_curve(script.twin_q_min(qf1, qf2, h, "cpu"), VALUE_GRID)
+    # a run with --scale-bounded-obs trained its critics on scaled states: they read the raw grid scaled
+    scaling = obs_scaling(gym.make(saved["args"]["env_id"]).observation_space,
+                          saved["args"].get("scale_bounded_obs", False))
+    raw, normalised = value_curve(script.twin_q_min(qf1, qf2, h, "cpu", scaling), VALUE_GRID)
     np.savez(folder / "value_curve.npz", grid=VALUE_GRID, raw=raw, normalised=normalised)
     for name in ("eval.csv", "eval_states.npz", "value_curves.npz"):
         if (run / name).is_file():

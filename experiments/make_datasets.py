@@ -1,4 +1,4 @@
-"""D4RL-style offline datasets (SPEC "Offline setting"), made on this machine in Minari's format
+"""D4RL-style offline datasets (docs/design.md#offline-setting), made on this machine in Minari's format
 with the project's own plain TD3 as the behaviour agent: D4RL's and Minari's hosted datasets
 cannot be downloaded here.
 
@@ -67,7 +67,7 @@ from cleanrl_alh.run_files import save_atomically  # noqa: E402
 from experiments.common import ROOT, load_script  # noqa: E402
 
 ENV_NAMES = {"Hopper-v4": "hopper", "HalfCheetah-v4": "halfcheetah", "Walker2d-v4": "walker2d"}
-# D4RL's reference returns (random, expert) of the normalised score, as in SPEC.
+# D4RL's reference returns (random, expert) of the normalised score, as in docs/design.md#offline-setting.
 REF_RETURNS = {"Hopper-v4": (-20.272305, 3234.3), "HalfCheetah-v4": (-280.178953, 12135.0),
                "Walker2d-v4": (1.629008, 4592.3)}
 KINDS = ["random", "medium", "medium-replay", "expert", "medium-expert"]

@@ -23,7 +23,7 @@ torch.set_num_threads(1)
 
 # check_env warnings that cannot be avoided, each for a stated reason:
 UNAVOIDABLE_CHECK_ENV_WARNINGS = [
-    # SPEC.md fixes MultiNormEnv's action space to [-6, 6]; gymnasium recommends [-1, 1].
+    # docs/design.md#bounds-and-termination fixes MultiNormEnv's action space to [-6, 6]; gymnasium recommends [-1, 1].
     ".*symmetric and normalized space.*",
     # check_env is asked to check a wrapper, which is the point of the wrapper tests.
     ".*is different from the unwrapped version.*",
@@ -77,6 +77,15 @@ class NaNRewardEnv(gym.Env):
 @pytest.fixture(scope="session")
 def td3():
     return load_script("td3_alh")
+
+
+ONLINE_SCRIPTS = ["td3_alh", "ddpg_alh", "sac_alh"]
+
+
+@pytest.fixture(scope="module", params=ONLINE_SCRIPTS)
+def script(request):
+    """Each online agent script in turn, loaded as a module: for what the three must hold alike."""
+    return load_script(request.param)
 
 
 def field_docstrings(script: Path, class_name: str = "Args") -> dict[str, str]:

@@ -47,12 +47,13 @@ def adam_steps(optimizer_state):
 
 def test_script_is_standalone():
     """A researcher copies ddpg_alh.py alone into a project with this distribution installed: from here it
-    may import only the plug-in (alh_wrappers), the env (envs) and the shared run plumbing (run_files)."""
+    may import only the plug-in (alh_wrappers) and the shared run plumbing (run_files), which imports the
+    project's envs package only for MultiNormEnv-v0, so that the copy runs beside a project's own envs package."""
     tree = ast.parse(SCRIPT.read_text())
     modules = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
     modules |= {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
     ours = {m for m in modules if m.split(".")[0] in {"alh_wrappers", "envs", "cleanrl_alh", "td3_alh", "tests"}}
-    assert ours == {"alh_wrappers", "envs", "cleanrl_alh.run_files"}
+    assert ours == {"alh_wrappers", "cleanrl_alh.run_files"}
 
 
 def test_args_are_cleanrl_ddpg_defaults_without_td3_fields(ddpg):

@@ -14,19 +14,11 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from experiments.common import load_script
 from tests.conftest import ROOT, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
             hypothesis_hidden_dim=16, eval_frequency=100, eval_episodes=2, log_frequency=50, progress=False,
             save_model=True, cuda=False, torch_threads=1)
-SCRIPTS = ["td3_alh", "ddpg_alh", "sac_alh"]
-
-
-@pytest.fixture(scope="module", params=SCRIPTS)
-def script(request):
-    return load_script(request.param)
-
 
 def tiny_args(script, tmp_path, **overrides):
     return script.Args(**{**TINY, "runs_dir": str(tmp_path), **overrides})
@@ -153,9 +145,7 @@ def trained_parts(script, tmp_path):
     script.main(tiny_args(script, tmp_path, adaptive=True))
     saved = torch.load(next(run_dir_of(tmp_path).glob("*.cleanrl_model")), weights_only=True)
     env = gym.make("MultiNormEnv-v0")
-    # sac_alh.py's actor sees MultiNormEnv's bounded states scaled (--scale-bounded-obs)
-    scaled = {"obs_space": env.observation_space} if hasattr(script.Args, "scale_bounded_obs") else {}
-    actor = script.Actor(1, env.action_space, 64, **scaled)
+    actor = script.Actor(1, env.action_space, 64)
     actor.load_state_dict(saved["actor"])
     model = script.HypothesisModel(1, 1, hidden_dim=16)
     model.load_state_dict(saved["hypothesis_model"])

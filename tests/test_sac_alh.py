@@ -10,6 +10,7 @@ import pytest
 import torch
 from torch.distributions import Normal
 
+from cleanrl_alh.run_files import BoundedObsScaling, multinorm_value_curve
 from tests.conftest import (
     ROOT,
     CommandLine,
@@ -51,12 +52,13 @@ def adam_steps(optimizer_state):
 
 def test_script_is_standalone():
     """Copied alone into another project with this distribution installed, sac_alh.py may import only the
-    plug-in (alh_wrappers), the env (envs) and the shared run plumbing (run_files)."""
+    plug-in (alh_wrappers) and the shared run plumbing (run_files), which imports the project's envs package
+    only for MultiNormEnv-v0, so that the copy runs beside a project's own envs package."""
     tree = ast.parse(SCRIPT.read_text())
     modules = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
     modules |= {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
     ours = {m for m in modules if m.split(".")[0] in {"alh_wrappers", "envs", "cleanrl_alh", "td3_alh", "tests"}}
-    assert ours == {"alh_wrappers", "envs", "cleanrl_alh.run_files"}
+    assert ours == {"alh_wrappers", "cleanrl_alh.run_files"}
 
 
 def test_args_are_cleanrl_sac_defaults(sac):
@@ -96,22 +98,17 @@ def test_networks_of_cleanrl_shape_take_the_hypothesis(sac):
         assert torch.allclose(log_std, torch.full((3, 1), -5.0))
 
 
-def test_bounded_observations_reach_the_networks_on_minus_one_to_one(sac):
-    box = gym.spaces.Box(np.array([0.0, -np.inf, -2.0], np.float32), np.array([600.0, np.inf, np.inf], np.float32))
-    scale = sac.obs_scaling(box)
-    x = torch.tensor([[0.0, 1e6, -2.0], [600.0, -3.25, 7.0], [450.0, 0.1, 1.0]])
-    torch.testing.assert_close(scale(x), torch.tensor([[-1.0, 1e6, -2.0], [1.0, -3.25, 7.0], [0.5, 0.1, 1.0]]),
-                               rtol=0, atol=0)  # only the dimension bounded on both sides is mapped
-    hopper = gym.make("Hopper-v4").observation_space
-    assert all(isinstance(sac.obs_scaling(space), torch.nn.Identity) for space in (hopper, None))
-    # Why: a fresh actor seeing raw MultiNormEnv states has its tanh-bounded log-std pinned at a bound for most
-    # states (seed 3: -5 from s = 50 on, where the autotuned alpha then grows without bound); scaled, it is not.
+def test_a_fresh_actor_on_raw_multinorm_states_saturates_its_log_std_and_on_scaled_ones_does_not(sac):
+    """Why sac_alh.py scales bounded observations by default (tests/test_obs_scaling.py tests the map): a fresh
+    actor seeing raw MultiNormEnv states has its tanh-bounded log-std pinned at a bound for most states (seed 3:
+    -5 from s = 50 on, where the autotuned alpha then grows without bound); scaled, it is not."""
     env = gym.make("MultiNormEnv-v0")
-    s = torch.linspace(0.0, 600.0, 13).reshape(-1, 1)
+    s = np.linspace(0.0, 600.0, 13, dtype=np.float32).reshape(-1, 1)
+    scaled = BoundedObsScaling(env.observation_space)(s)
     torch.manual_seed(3)
-    _, raw_log_std = sac.Actor(1, env.action_space, hidden_dim=64)(s)
+    _, raw_log_std = sac.Actor(1, env.action_space, hidden_dim=64)(torch.from_numpy(s))
     torch.manual_seed(3)
-    _, scaled_log_std = sac.Actor(1, env.action_space, hidden_dim=64, obs_space=env.observation_space)(s)
+    _, scaled_log_std = sac.Actor(1, env.action_space, hidden_dim=64)(torch.from_numpy(scaled))
     assert (raw_log_std < -4.99).float().mean() > 0.8
     assert (scaled_log_std.abs() < 4.0).all()
 
@@ -260,9 +257,9 @@ def test_smoke_run_on_multinorm(sac, tmp_path, monkeypatch, variant):
     assert {"actor", "qf1", "qf2", "qf1_target", "qf2_target"} <= set(saved) and "target_actor" not in saved
     h_dim = args.hypothesis_dim if args.hypothesis else 0
     env = gym.make(args.env_id)
-    sac.Actor(1, env.action_space, h_dim, args.hidden_dim, env.observation_space).load_state_dict(saved["actor"])
-    sac.SoftQNetwork(1, 1, h_dim, args.hidden_dim, env.observation_space).load_state_dict(saved["qf2"])
-    assert saved["actor"]["scale_obs.center"].tolist() == [300.0]  # MultiNormEnv's [0, 600] onto [-1, 1]
+    sac.Actor(1, env.action_space, h_dim, args.hidden_dim).load_state_dict(saved["actor"])
+    sac.SoftQNetwork(1, 1, h_dim, args.hidden_dim).load_state_dict(saved["qf2"])
+    assert saved["args"]["scale_bounded_obs"]  # MultiNormEnv's [0, 600] reached them on [-1, 1]
 
     n_critic_params = len(ckpt["q_optimizer"]["param_groups"][0]["params"])
     n_actor_params = len(ckpt["actor_optimizer"]["param_groups"][0]["params"])
@@ -392,11 +389,11 @@ def test_same_seed_same_run_value_curves_change_nothing_and_other_seed_differs(s
     ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
     with np.load(run / "value_curves.npz") as v:
         assert v["steps"].tolist() == [100, 200, 300] and v["raw"].shape == v["normalised"].shape == (3, 601)
-        space = gym.make("MultiNormEnv-v0").observation_space
-        qf1, qf2 = sac.SoftQNetwork(1, 1, 64, 64, space), sac.SoftQNetwork(1, 1, 64, 64, space)
+        scaling = BoundedObsScaling(gym.make("MultiNormEnv-v0").observation_space)
+        qf1, qf2 = sac.SoftQNetwork(1, 1, 64, 64), sac.SoftQNetwork(1, 1, 64, 64)
         qf1.load_state_dict(ckpt["qf1"])
         qf2.load_state_dict(ckpt["qf2"])
-        raw, _ = sac.value_curve(sac.twin_q_min(qf1, qf2, ckpt["last_eval_h"], "cpu"))
+        raw, _ = multinorm_value_curve(sac.twin_q_min(qf1, qf2, ckpt["last_eval_h"], "cpu", scaling))
         np.testing.assert_array_equal(v["raw"][-1], raw)  # min(Q1, Q2) with the h' the last evaluation left
 
 

@@ -186,7 +186,8 @@ def test_denoiser_with_h_folded_into_the_bias_equals_phi_on_the_concatenation():
 
 
 def reference_weak_model_update(model, s, a, r):
-    """Eq. 5 and the h_0 step as SPEC.md writes them: M run on o1 and o2 apart, phi on [x + noise, h]."""
+    """Eq. 5 and the h_0 step as docs/design.md#weak-model-step writes them: M run on o1 and o2 apart, phi on
+    [x + noise, h]."""
     x = model.tuples(s, a, r)
     k = int(torch.randint(1, len(x) - 1, (1,)))
 
