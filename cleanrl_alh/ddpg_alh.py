@@ -15,12 +15,14 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-import tyro
 from tqdm import tqdm
 
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
 from cleanrl_alh.run_files import (
+    NUMPY_SEED,
     ConfigError,
+    check_alh_only,
+    check_budget,
     check_finite,
     check_ranges,
     check_same_flags,
@@ -28,14 +30,17 @@ from cleanrl_alh.run_files import (
     flag,
     is_multinorm,
     load_checkpoint,
+    load_weights,
     multinorm_value_curve,
     non_negative,
     obs_scaling,
     open_writer,
+    parse_command_line,
     positive,
     restore_envs,
     rng_state,
     save_atomically,
+    saved_args,
     set_rng_state,
     snapshot_envs,
     write_eval_csv,
@@ -51,9 +56,10 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """if toggled, `torch.backends.cudnn.deterministic=False`"""
+    """make cuDNN pick deterministic kernels (`torch.backends.cudnn.deterministic`); --no-torch-deterministic lets
+    it pick faster ones that may differ from run to run on a GPU (the CPU is deterministic either way)"""
     cuda: bool = True
-    """if toggled, cuda will be enabled by default"""
+    """train on the GPU when one is available; --no-cuda: on the CPU"""
     track: bool = False
     """if toggled, this experiment will be tracked with Weights and Biases"""
     wandb_project_name: str = "cleanRL"
@@ -147,7 +153,9 @@ class Args:
     checkpoint_frequency: int = 0
     """write a checkpoint to resume from every this many steps (0: never)"""
     resume: str | None = None
-    """continue training from this checkpoint (the other algorithm flags must match it)"""
+    """continue training from this checkpoint, in the folder that holds it and with the checkpoint's flags; a flag
+    given beside it may change run control and outputs (--total-timesteps, --eval-episodes, --save-model, ...),
+    and an algorithm flag that differs from the checkpoint's is refused"""
     evaluate_checkpoint: str | None = None
     """only evaluate this saved model (--save-model) for --eval-episodes episodes, then exit"""
     runs_dir: str = "runs"
@@ -158,14 +166,20 @@ class Args:
     """show a progress bar with steps, SPS and the latest evaluation return"""
 
 
-# Flags that may differ between a checkpoint and the run that resumes it.
+# Flags that may differ between a checkpoint and the run that resumes it: run control, and outputs that change
+# no number of the run (evaluation draws no random numbers; value curves only read the critics).
 RUN_CONTROL_FIELDS = {"total_timesteps", "resume", "checkpoint_frequency", "track", "wandb_project_name",
-                      "wandb_entity", "progress", "evaluate_checkpoint", "torch_threads", "cuda"}
+                      "wandb_entity", "progress", "evaluate_checkpoint", "torch_threads", "cuda", "runs_dir",
+                      "exp_name", "save_model", "save_eval_states", "save_value_curves", "eval_episodes",
+                      "log_frequency"}
+# ALH-only switches, refused beside --no-hypothesis (the sizes and rates of the hypothesis model are not: a grid may
+# pass one set of them to every agent, and a plain agent builds no model to use them)
+ALH_SWITCHES = ["adaptive", "detach", "localization", "adaptation", "authors_rollout"]
 
 
 # Every numeric flag and what it must be, checked before anything is built (a test walks them all).
 NUMERIC_RULES = {
-    "seed": (non_negative, "a non-negative integer (numpy seeds must be)"),
+    "seed": NUMPY_SEED,
     "total_timesteps": (positive, "positive"),
     "learning_rate": (positive, "positive"),
     "buffer_size": (positive, "positive"),
@@ -194,6 +208,8 @@ NUMERIC_RULES = {
 
 def check_args(args: Args) -> None:
     check_ranges(args, NUMERIC_RULES)
+    check_alh_only(args, ALH_SWITCHES)
+    check_budget(args)
     if args.learning_starts < args.batch_size:
         raise ConfigError(f"--learning-starts ({args.learning_starts}) must be at least --batch-size "
                           f"({args.batch_size}): the first update samples a full batch.")
@@ -371,6 +387,7 @@ def build_agent(args, envs, device):
 
 
 def check_env_spaces(env_id, env_kwargs):
+    env_spec(env_id)  # registers what gym.make needs (MultiNormEnv-v0, a module:id's module)
     try:
         probe = gym.make(env_id, **env_kwargs)
     except Exception as e:
@@ -392,10 +409,12 @@ def main(args: Args):
         resume = load_checkpoint(args.resume, "ddpg_alh", required=("args", "actor", "step", "envs"), trusted=True)
     if resume is not None:
         check_same_flags(args, resume["args"], RUN_CONTROL_FIELDS)
-        run_name = resume["run_name"]
+        check_budget(args, resume["step"])
+        # the run goes on in the folder that holds its checkpoint, wherever that folder was moved
+        run_name, run_dir = resume["run_name"], os.path.dirname(os.path.abspath(args.resume))
     else:
         run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    run_dir = os.path.join(args.runs_dir, run_name)
+        run_dir = os.path.join(args.runs_dir, run_name)
     env_kwargs = {"init_range": (200.0, 260.0)} if args.bias_scheme else {}
     obs_space, action_space = check_env_spaces(args.env_id, env_kwargs)
     obs_dim, scaling = obs_space.shape[0], obs_scaling(obs_space, args.scale_bounded_obs)
@@ -629,21 +648,21 @@ def main(args: Args):
 
 def evaluate_checkpoint(args: Args):
     """Load a saved model (tensors only, weights_only=True) and report mean and std return over --eval-episodes."""
+    check_args(args)
     ckpt = load_checkpoint(args.evaluate_checkpoint, "ddpg_alh")
-    saved = Args(**{**ckpt["args"], "eval_episodes": args.eval_episodes, "adaptation": args.adaptation,
-                    "seed": args.seed, "evaluate_checkpoint": args.evaluate_checkpoint})
+    saved = saved_args(Args, ckpt, eval_episodes=args.eval_episodes, adaptation=args.adaptation, seed=args.seed,
+                       evaluate_checkpoint=args.evaluate_checkpoint)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
     env_kwargs = {"init_range": (200.0, 260.0)} if saved.bias_scheme else {}
     obs_space, action_space = check_env_spaces(saved.env_id, env_kwargs)
     obs_dim = obs_space.shape[0]
     h_dim = saved.hypothesis_dim if saved.hypothesis else 0
     actor = Actor(obs_dim, action_space, h_dim, saved.hidden_dim).to(device)
-    actor.load_state_dict(ckpt["actor"])
     model = None
     if saved.hypothesis:
         model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=saved.hypothesis_dim,
                                 hidden_dim=saved.hypothesis_hidden_dim).to(device)
-        model.load_state_dict(ckpt["hypothesis_model"])
+    load_weights(args.evaluate_checkpoint, "ddpg_alh", ckpt, {"actor": actor, "hypothesis_model": model})
     returns, _, _ = evaluate(actor, model, saved, device, args.seed + 200_000,
                              scaling=obs_scaling(obs_space, saved.scale_bounded_obs))
     mode = "no hypothesis" if model is None else ("adaptive h'" if saved.adaptation else "fixed h_0")
@@ -653,8 +672,8 @@ def evaluate_checkpoint(args: Args):
 
 
 if __name__ == "__main__":
-    cli_args = tyro.cli(Args)
     try:
+        cli_args = parse_command_line(Args, "ddpg_alh")  # --resume PATH alone: the checkpoint's flags
         if cli_args.evaluate_checkpoint:
             evaluate_checkpoint(cli_args)
         else:

@@ -13,9 +13,12 @@ import csv
 import dataclasses
 import importlib
 import io
+import json
+import math
 import os
 import pickle
-import tempfile
+import sys
+import uuid
 from collections.abc import Callable, Iterable
 
 import cloudpickle
@@ -35,23 +38,59 @@ def flag(name: str) -> str:
 
 
 def positive(x) -> bool:
-    return x > 0  # also False for NaN
+    return math.isfinite(x) and x > 0  # also False for NaN and inf
 
 
 def non_negative(x) -> bool:
-    return x >= 0
+    return math.isfinite(x) and x >= 0
+
+
+# np.random.seed takes integers in [0, 2**32 - 1] only
+NUMPY_SEED = (lambda x: 0 <= x < 2**32, f"in [0, {2**32 - 1}] (numpy's seed range)")
 
 
 def check_ranges(args, rules: dict[str, tuple[Callable[[float], bool], str]]) -> None:
     """Raise ConfigError for the first field of ``args`` whose value fails its rule.
 
     ``rules`` maps a field name to (predicate that must hold, the phrase that completes "must be
-    ..."), e.g. ``{"tau": (lambda x: 0 < x <= 1, "in (0, 1]")}``. A predicate written as
-    ``x > 0`` also refuses NaN. A field whose value is None (an unset optional) is not checked."""
+    ..."), e.g. ``{"tau": (lambda x: 0 < x <= 1, "in (0, 1]")}``. ``positive`` and ``non_negative``
+    also refuse NaN and inf. A field whose value is None (an unset optional) is not checked."""
     for name, (ok, meaning) in rules.items():
         value = getattr(args, name)
         if value is not None and not ok(value):
             raise ConfigError(f"{flag(name)} must be {meaning}, got {value}.")
+
+
+def given_flags(args, names: Iterable[str]) -> list[str]:
+    """The command-line spelling of each field of ``names`` whose value is not its default, as it was given:
+    ``--no-detach`` for a bool turned off, ``--adaptive`` for one turned on, ``--sigma`` for any other."""
+    defaults = {field.name: field.default for field in dataclasses.fields(args)}
+    out = []
+    for name in names:
+        value = getattr(args, name)
+        if value != defaults[name]:
+            out.append(flag(("no_" if value is False else "") + name))
+    return out
+
+
+def check_alh_only(args, names: Iterable[str]) -> None:
+    """Refuse ALH-only switches (``names``) beside --no-hypothesis, which would otherwise run the plain agent
+    without a word."""
+    if not args.hypothesis and (given := given_flags(args, names)):
+        one = len(given) == 1
+        raise ConfigError(f"{', '.join(given)} only appl{'ies' if one else 'y'} to an agent with hypotheses, not "
+                          f"with --no-hypothesis; drop {'it' if one else 'them'}, or drop --no-hypothesis.")
+
+
+def check_budget(args, start_step: int = 0) -> None:
+    """Refuse a run that would save an untrained model, or that a resumed checkpoint has already finished."""
+    if args.total_timesteps < start_step:
+        raise ConfigError(f"--total-timesteps ({args.total_timesteps}) must be at least the checkpoint's step "
+                          f"({start_step}): a run cannot go back.")
+    if args.save_model and args.total_timesteps <= args.learning_starts:
+        raise ConfigError(f"--total-timesteps ({args.total_timesteps}) must be above --learning-starts "
+                          f"({args.learning_starts}) with --save-model: no gradient update would happen, so the "
+                          "saved model would be untrained.")
 
 
 def check_same_flags(args, saved: dict, run_control: set[str]) -> None:
@@ -60,8 +99,35 @@ def check_same_flags(args, saved: dict, run_control: set[str]) -> None:
     defaults = {field.name: field.default for field in dataclasses.fields(args)}
     differ = [k for k, v in dataclasses.asdict(args).items() if k not in run_control and saved.get(k, defaults[k]) != v]
     if differ:
-        raise ConfigError("the flags " + ", ".join(map(flag, differ))
-                          + " differ from the checkpoint's; pass the same values to resume it.")
+        given = ", ".join(f"{flag(k)} {getattr(args, k)}" for k in differ)
+        theirs = ", ".join(f"{flag(k)} {saved.get(k, defaults[k])}" for k in differ)
+        raise ConfigError(f"{given} {'differs' if len(differ) == 1 else 'differ'} from the checkpoint's ({theirs}): "
+                          "drop it to resume with the checkpoint's flags, or start a fresh run.")
+
+
+def resume_path(argv: list[str]) -> str | None:
+    """The value of --resume on a command line (``--resume PATH`` or ``--resume=PATH``), or None."""
+    for i, arg in enumerate(argv):
+        if arg == "--resume" and i + 1 < len(argv):
+            return argv[i + 1]
+        if arg.startswith("--resume="):
+            return arg.split("=", 1)[1]
+    return None
+
+
+def parse_command_line(args_class, script: str, argv: list[str] | None = None):
+    """``tyro.cli(args_class)`` of a script's command line. Beside ``--resume PATH``, the checkpoint's own
+    flags are the defaults: ``--resume PATH`` alone continues the run as it was started, and a flag given
+    with it overrides the checkpoint's value (the script then refuses algorithm flags that differ)."""
+    import tyro
+
+    argv = sys.argv[1:] if argv is None else argv
+    path = resume_path(argv)
+    if path is None:
+        return tyro.cli(args_class, args=argv)
+    saved = load_checkpoint(path, script, required=("args",), trusted=True)["args"]
+    names = {field.name for field in dataclasses.fields(args_class)}
+    return tyro.cli(args_class, args=argv, default=args_class(**{k: v for k, v in saved.items() if k in names}))
 
 
 MULTINORM_ID, MULTINORM_ENTRY_POINT = "MultiNormEnv-v0", "envs.multinorm:MultiNormEnv"
@@ -82,6 +148,11 @@ def env_spec(env_id: str) -> gym.envs.registration.EnvSpec:
         what = f"module {module!r} of --env-id {env_id!r}" if module else "the project's envs package"
         raise ConfigError(f"cannot import {what} ({type(e).__name__}: {e}); check that it is importable from "
                           "here (installed, or on PYTHONPATH).") from None
+    if name == MULTINORM_ID and not module and name not in gym.registry:
+        shadow = getattr(sys.modules.get("envs"), "__file__", None)
+        raise ConfigError(f"{MULTINORM_ID} is registered by this project's envs package, but the envs package "
+                          f"found here is another one ({shadow}); run from a folder where Python finds "
+                          "cleanrl-alh's envs, or pick another environment.")
     if name not in gym.registry:
         hint = f" (importing {module!r} did not register it)" if module else ""
         raise ConfigError(f"unknown environment id {name!r}{hint}: pick a registered id such as 'Hopper-v4' or "
@@ -139,10 +210,13 @@ def obs_scaling(space: gym.spaces.Box, enabled: bool) -> BoundedObsScaling | Non
 
 def save_atomically(obj, path: str) -> None:
     """Write to a temporary file in the same folder, then rename: a crash never leaves half a file.
-    ``obj`` is bytes (written as they are) or anything ``torch.save`` takes."""
+    ``obj`` is bytes (written as they are) or anything ``torch.save`` takes. The file gets an ordinary
+    file's mode (0666 less the umask), so that others can read it where the umask lets them."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+    # not tempfile.mkstemp: its files are 0600 whatever the umask, and the rename would keep that
+    tmp = os.path.join(folder, f".tmp-{os.getpid()}-{uuid.uuid4().hex}")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "wb") as f:
             if isinstance(obj, bytes):
@@ -183,6 +257,28 @@ def load_checkpoint(path: str, script: str, required: Iterable[str] = ("args", "
     return ckpt
 
 
+def saved_args(args_class, ckpt: dict, **overrides):
+    """The ``args_class`` a checkpoint or model file was written with, ``overrides`` replacing some fields.
+    A field the file lacks (a flag newer than the file) takes its default; one this version lacks is dropped."""
+    names = {field.name for field in dataclasses.fields(args_class)}
+    return args_class(**{**{k: v for k, v in ckpt["args"].items() if k in names}, **overrides})
+
+
+def load_weights(path: str, script: str, ckpt: dict, modules: dict[str, torch.nn.Module | None]) -> None:
+    """``module.load_state_dict(ckpt[key])`` for each key and module (None: skipped) of a file written by
+    ``script``: one whose tensors do not fit this script's networks (a file from another version of it) is one
+    sentence, not a traceback."""
+    for key, module in modules.items():
+        if module is None:
+            continue
+        try:
+            module.load_state_dict(ckpt[key])
+        except (RuntimeError, KeyError, TypeError) as e:
+            detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise ConfigError(f"{path!r} does not fit the networks of this {script}.py ({key}: {detail}); it was "
+                              "written by another version of the script: evaluate it with that version.") from None
+
+
 def rng_state(device: torch.device) -> dict:
     """Every random generator a run draws from, for a checkpoint."""
     import random
@@ -214,10 +310,16 @@ def open_writer(run_dir: str, args, resumed_step: int | None = None) -> SummaryW
     return writer
 
 
+STOPPED = "stopped.json"  # in a run folder: the run stopped on a non-finite loss, at this step
+
+
 def check_finite(losses: dict[str, torch.Tensor], step: int, run_dir: str) -> None:
-    """Stop the run with the loss's name and step when a loss is NaN or infinite."""
+    """Stop the run with the loss's name and step when a loss is NaN or infinite. ``stopped.json`` in the run
+    folder says where, so that an experiment grid counts the stop as that run's result rather than retrying it."""
     for name, value in losses.items():
         if not torch.isfinite(value).all():
+            record = {"step": step, "loss": name, "value": str(value.item())}
+            save_atomically(json.dumps(record).encode(), os.path.join(run_dir, STOPPED))
             raise FloatingPointError(
                 f"loss {name} became {value.item()} at step {step}; stopping. The last checkpoint "
                 f"(if any) in {run_dir} is kept from before the failure.")

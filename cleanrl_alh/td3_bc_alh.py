@@ -1,13 +1,15 @@
 # Offline TD3+BC augmented with hypotheses (ALH+BC, Appendix C of "Augmenting Decision with Hypothesis
 # in RL", ICML 2024: the authors' offline memTD3), in the style of CleanRL and of CORL's td3_bc.py.
 # ALH+BC: default; ALH: --no-bc; TD3+BC: --no-hypothesis; BC: --bc-only.
-# Trains on a Minari dataset found locally; evaluates in the dataset's environment.
+# Trains on a Minari dataset found locally; evaluates in the dataset's environment, whose spec the saved model keeps
+# (--evaluate-checkpoint needs the model file alone).
 import math
 import os
 import random
+import re
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Literal
 
 import gymnasium as gym
@@ -17,6 +19,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 import tyro
+from gymnasium.envs.registration import EnvSpec
 from tqdm import tqdm
 
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
@@ -54,7 +57,8 @@ class Args:
     wandb_entity: str | None = None
     """the entity (team) of wandb's project"""
     save_model: bool = False
-    """whether to save the model (actor, critics, targets, hypothesis model, state statistics) into `runs/{run_name}`"""
+    """whether to save the model (actor, critics, targets, hypothesis model, state statistics, evaluation env spec) into
+    `runs/{run_name}`"""
 
     # Algorithm specific arguments
     dataset_id: str = "alh-small/hopper/medium-v0"
@@ -128,7 +132,7 @@ class Args:
     resume: str | None = None
     """continue training from this checkpoint (the other algorithm flags must match it)"""
     evaluate_checkpoint: str | None = None
-    """only evaluate this saved model (--save-model) for --eval-episodes episodes, then exit"""
+    """only evaluate this saved model (--save-model) for --eval-episodes episodes, then exit (needs no dataset)"""
     runs_dir: str = "runs"
     """folder of the run folders"""
     torch_threads: int = 0
@@ -140,6 +144,8 @@ class Args:
 # Flags that may differ between a checkpoint and the run that resumes it.
 RUN_CONTROL_FIELDS = {"total_timesteps", "resume", "checkpoint_frequency", "track", "wandb_project_name",
                       "wandb_entity", "progress", "evaluate_checkpoint", "torch_threads", "cuda"}
+# The flags --evaluate-checkpoint reads; the model file holds all the others.
+EVAL_FIELDS = {"evaluate_checkpoint", "eval_episodes", "adaptation", "seed", "cuda", "torch_threads", "progress"}
 # Flags that only mean something with hypotheses.
 ABLATION_FIELDS = ["detach", "localization", "adaptation", "authors_rollout"]
 HYPOTHESIS_FIELDS = ABLATION_FIELDS + ["hypothesis_dim", "hypothesis_hidden_dim", "hypothesis_learning_rate",
@@ -173,6 +179,12 @@ NUMERIC_RULES = {
     "torch_threads": (non_negative, "non-negative (0: torch's default)"),
 }
 STATE_EPS = 1e-3  # added to the std, as in TD3+BC
+# The ids experiments/make_datasets.py gives its datasets, and its presets, envs and kinds (a test checks them against
+# it): no server has these datasets, so a missing one is made again, not downloaded.
+MADE_HERE = re.compile(r"alh-(?P<preset>[\w-]+)/(?P<env>\w+)/(?P<kind>[\w-]+)-v0")
+MADE_PRESETS = ("small", "d4rl")
+MADE_ENVS = {"hopper": "Hopper-v4", "halfcheetah": "HalfCheetah-v4", "walker2d": "Walker2d-v4"}
+MADE_KINDS = ("random", "medium", "medium-replay", "expert", "medium-expert")
 
 
 def check_args(args: Args) -> None:
@@ -212,15 +224,35 @@ def local_dataset_ids():
     return sorted(minari.list_local_datasets())
 
 
-def load_dataset(dataset_id):
-    """The Minari dataset of that id under MINARI_DATASETS_PATH, checked for what TD3+BC needs."""
+def dataset_hint(dataset_id):
+    """How to get a missing dataset: this project's own (alh-...) is made by experiments/make_datasets.py, any
+    other is downloaded."""
+    if not dataset_id.startswith("alh-"):
+        return f"get it with `minari download {dataset_id}` where there is internet"
+    made = MADE_HERE.fullmatch(dataset_id)
+    if made and made["preset"] in MADE_PRESETS and made["env"] in MADE_ENVS and made["kind"] in MADE_KINDS:
+        return (f"make it with `python experiments/make_datasets.py --preset {made['preset']} --envs "
+                f"{MADE_ENVS[made['env']]} --kinds {made['kind']}`")
+    return ("no server has this project's alh- datasets: make it again with the experiments/make_datasets.py command "
+            f"that made it (its ids are alh-<preset>/<env>/<kind>-v0, with the presets {', '.join(MADE_PRESETS)} or "
+            f"its --namespace, the envs {', '.join(MADE_ENVS)}, the kinds {', '.join(MADE_KINDS)})")
+
+
+def missing_dataset(dataset_id):
+    """The sentence that says a dataset is not there and how to get it, or None where it is there."""
     local = local_dataset_ids()
-    if dataset_id not in local:
-        where = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
-        present = ", ".join(local) or "none"
-        raise ConfigError(f"no Minari dataset {dataset_id!r} in {where} (present: {present}); make one with "
-                          f"`python experiments/make_datasets.py --preset small`, or `minari download {dataset_id}` "
-                          "where there is internet.")
+    if dataset_id in local:
+        return None
+    where = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
+    return (f"no Minari dataset {dataset_id!r} in {where} (present: {', '.join(local) or 'none'}); "
+            f"{dataset_hint(dataset_id)}.")
+
+
+def load_dataset(dataset_id):
+    """The Minari dataset of that id under MINARI_DATASETS_PATH, checked for what TD3+BC needs, and the spec of
+    its evaluation env (recover_environment's: the eval env it recorded, else the env it was collected on)."""
+    if missing := missing_dataset(dataset_id):
+        raise ConfigError(missing)
     try:
         dataset = minari.load_dataset(dataset_id)
     except Exception as e:
@@ -237,12 +269,12 @@ def load_dataset(dataset_id):
     except Exception as e:
         raise ConfigError(f"cannot recover the evaluation environment of the dataset {dataset_id!r} "
                           f"({type(e).__name__}: {e}); it needs an env spec that gym.make can build.") from None
-    shapes = (env.observation_space.shape, env.action_space.shape)
+    shapes, spec = (env.observation_space.shape, env.action_space.shape), env.spec
     env.close()
     if shapes != (dataset.observation_space.shape, dataset.action_space.shape):
         raise ConfigError(f"the environment of the dataset {dataset_id!r} has observation and action shapes {shapes}, "
                           "unlike the dataset's.")
-    return dataset
+    return dataset, spec
 
 
 def flatten_episodes(dataset):
@@ -296,9 +328,10 @@ def to_tensors(data, obs_mean, obs_std, device):
     return {name: torch.tensor(value, dtype=torch.float32, device=device) for name, value in rows.items()}
 
 
-def make_eval_env(dataset, obs_mean, obs_std, model=None, adaptive=True, reset_hypothesis=True):
-    """The dataset's environment seeing the training statistics; h' then adapts on normalised states."""
-    env = dataset.recover_environment(eval_env=True)
+def make_eval_env(env_spec, obs_mean, obs_std, model=None, adaptive=True, reset_hypothesis=True):
+    """The dataset's evaluation environment (its EnvSpec) seeing the training statistics; h' then adapts on
+    normalised states."""
+    env = gym.make(env_spec)
     space = gym.spaces.Box(-np.inf, np.inf, env.observation_space.shape, np.float32)
     env = gym.wrappers.TransformObservation(env, lambda o: ((o - obs_mean) / obs_std).astype(np.float32), space)
     if model is not None:
@@ -359,10 +392,10 @@ def build_model(args, obs_dim, action_dim, device):
                            fused=True).to(device)
 
 
-def evaluate(actor, model, dataset, obs_mean, obs_std, args, device, eval_seed):
+def evaluate(actor, model, env_spec, obs_mean, obs_std, args, device, eval_seed):
     """Deterministic episodes from a fresh env; h' starts at the live h_0 in every episode (once per
     evaluation with --authors-rollout) and adapts after each step unless --no-adaptation."""
-    env = make_eval_env(dataset, obs_mean, obs_std, model, adaptive=args.adaptation,
+    env = make_eval_env(env_spec, obs_mean, obs_std, model, adaptive=args.adaptation,
                         reset_hypothesis=not args.authors_rollout)
     obs_dim = obs_mean.shape[0]
     returns = []
@@ -385,13 +418,14 @@ def evaluate(actor, model, dataset, obs_mean, obs_std, args, device, eval_seed):
 
 
 def load_states(modules, ckpt, path):
-    """module.load_state_dict(ckpt[key]) for each key and module, as one clear error when they do not fit."""
-    try:
-        for key, module in modules.items():
+    """module.load_state_dict(ckpt[key]) for each key and module, as one clear error when they do not fit: the
+    networks are built from the file's own flags, so a file that does not fit comes from another version."""
+    for key, module in modules.items():
+        try:
             module.load_state_dict(ckpt[key])
-    except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as e:
-        raise ConfigError(f"{path!r} does not fit these flags' networks ({type(e).__name__}); was it written "
-                          "with other sizes?") from None
+        except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as e:
+            raise ConfigError(f"{path!r} does not fit the networks of this td3_bc_alh.py ({key}: {type(e).__name__}); "
+                              "it was written by another version of the script: use that version.") from None
 
 
 def main(args: Args):
@@ -406,7 +440,7 @@ def main(args: Args):
         run_name = f"{args.dataset_id.replace('/', '_')}__{args.exp_name}__{args.seed}__{int(time.time())}"
     run_dir = os.path.join(args.runs_dir, run_name)
 
-    dataset = load_dataset(args.dataset_id)
+    dataset, env_spec = load_dataset(args.dataset_id)
     arrays = flatten_episodes(dataset)
     obs_mean, obs_std = state_statistics(arrays["obs"], args.normalize_states)
     if resume is not None and not (np.array_equal(resume["obs_mean"].numpy(), obs_mean)
@@ -473,8 +507,10 @@ def main(args: Args):
         set_rng_state(resume["rng"], device)
 
     def agent_state():
+        # env_spec, a JSON string: --evaluate-checkpoint rebuilds the evaluation env from it, without the dataset
         state = {"script": "td3_bc_alh", "args": asdict(args), "run_name": run_name, "dataset_id": args.dataset_id,
-                 "obs_mean": torch.as_tensor(obs_mean), "obs_std": torch.as_tensor(obs_std),
+                 "env_spec": env_spec.to_json(), "obs_mean": torch.as_tensor(obs_mean),
+                 "obs_std": torch.as_tensor(obs_std),
                  "ref_min_score": None if ref is None else ref[0], "ref_max_score": None if ref is None else ref[1],
                  **{key: module.state_dict() for key, module in networks.items()}}
         if model is not None:
@@ -565,7 +601,7 @@ def main(args: Args):
 
         if (global_step + 1) % args.eval_frequency == 0:
             step = global_step + 1
-            returns = evaluate(actor, model, dataset, obs_mean, obs_std, args, device, args.seed + 100_000 + step)
+            returns = evaluate(actor, model, env_spec, obs_mean, obs_std, args, device, args.seed + 100_000 + step)
             eval_rows.append({"step": step, "returns": returns})
             writer.add_scalar("eval/episodic_return", np.mean(returns), global_step)
             writer.add_scalar("eval/episodic_return_std", np.std(returns), global_step)
@@ -595,9 +631,39 @@ def main(args: Args):
     return eval_rows
 
 
+def model_file_env(path, ckpt, obs_dim):
+    """The evaluation env's spec and action space of a saved model: from the spec the file keeps, without the
+    dataset; a file written before model files kept one falls back to its dataset, which must then be present."""
+    if "env_spec" in ckpt:
+        try:
+            env_spec = EnvSpec.from_json(ckpt["env_spec"])
+            env = gym.make(env_spec)
+        except Exception as e:
+            raise ConfigError(f"cannot make the evaluation environment that {path!r} keeps ({type(e).__name__}: "
+                              f"{e}); it needs an env spec that gym.make can build here.") from None
+    else:
+        if missing := missing_dataset(ckpt["dataset_id"]):
+            raise ConfigError(f"{path!r} was written before model files kept their evaluation environment, so it "
+                              f"needs its dataset: {missing}")
+        env_spec = load_dataset(ckpt["dataset_id"])[1]
+        env = gym.make(env_spec)
+    obs_shape, action_space = env.observation_space.shape, env.action_space
+    env.close()
+    if obs_shape != (obs_dim,):
+        raise ConfigError(f"the evaluation environment of {path!r} observes the shape {obs_shape}, its state "
+                          f"statistics have {obs_dim} dimensions; it was written by another version of the script.")
+    return env_spec, action_space
+
+
 def evaluate_checkpoint(args: Args):
-    """Load a saved model and report mean and std return (and normalised score) over --eval-episodes,
-    with the model's state statistics in the environment of its dataset."""
+    """Load a saved model and report mean and std return (and normalised score) over --eval-episodes, with the
+    model's state statistics, in the evaluation env the model file keeps (the dataset is not opened)."""
+    defaults = Args()
+    ignored = [f.name for f in fields(Args)
+               if f.name not in EVAL_FIELDS and getattr(args, f.name) != getattr(defaults, f.name)]
+    if ignored:
+        raise ConfigError(f"--evaluate-checkpoint takes the model's flags from its file, so "
+                          f"{as_typed(ignored, defaults)} cannot apply; drop {'them' if len(ignored) > 1 else 'it'}.")
     check_args(args)
     ckpt = load_checkpoint(args.evaluate_checkpoint, "td3_bc_alh",
                            required=("args", "actor", "obs_mean", "obs_std", "dataset_id"))
@@ -607,15 +673,21 @@ def evaluate_checkpoint(args: Args):
     except TypeError:
         raise ConfigError(f"{args.evaluate_checkpoint!r} was written with other flags than this script has; "
                           "evaluate it with the version of the script that wrote it.") from None
+    if not args.adaptation and not uses_hypothesis(saved):
+        raise ConfigError(f"{args.evaluate_checkpoint!r} holds a model without hypotheses, so --no-adaptation "
+                          "cannot apply; drop it.")
+    if args.torch_threads:
+        torch.set_num_threads(args.torch_threads)
     device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-    dataset = load_dataset(ckpt["dataset_id"])
     obs_mean, obs_std = ckpt["obs_mean"].numpy(), ckpt["obs_std"].numpy()
-    obs_dim, action_space = obs_mean.shape[0], dataset.action_space
+    obs_dim = obs_mean.shape[0]
+    env_spec, action_space = model_file_env(args.evaluate_checkpoint, ckpt, obs_dim)
+    # the actor's action bounds are buffers, so the trained ones come back with its weights
     actor = build_agent(saved, obs_dim, action_space, device)[0]
     model = build_model(saved, obs_dim, action_space.shape[0], device)
     load_states({"actor": actor, **({"hypothesis_model": model} if model is not None else {})}, ckpt,
                 args.evaluate_checkpoint)
-    returns = evaluate(actor, model, dataset, obs_mean, obs_std, saved, device, args.seed + 200_000)
+    returns = evaluate(actor, model, env_spec, obs_mean, obs_std, saved, device, args.seed + 200_000)
     mode = "no hypothesis" if model is None else ("adaptive h'" if saved.adaptation else "fixed h_0")
     line = (f"{args.evaluate_checkpoint}: {ckpt['dataset_id']}, {len(returns)} episodes, {mode}: "
             f"mean return {np.mean(returns):.2f} +- {np.std(returns):.2f}")

@@ -30,7 +30,7 @@ TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, 
 # steps; the weak model's every delta_mem = 10 steps.
 CRITIC_UPDATES, ACTOR_STEPS, WEAK_MODEL_UPDATES = 200, 200, 20
 TD3_ONLY = {"learning_rate", "policy_noise", "exploration_noise", "noise_clip"}
-SAC_ONLY = {"policy_lr", "q_lr", "target_network_frequency", "alpha", "autotune", "scale_bounded_obs"}
+SAC_ONLY = {"policy_lr", "q_lr", "target_network_frequency", "alpha", "autotune"}
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +77,8 @@ def test_args_share_every_alh_and_run_flag_of_td3_alh(sac, td3):
     sac_fields = {f.name: f.default for f in fields(sac.Args) if f.name not in SAC_ONLY}
     assert sac_fields.pop("exp_name") == "sac_alh" and td3_fields.pop("exp_name") == "td3_alh"
     assert sac_fields.pop("learning_starts") == 5000 and td3_fields.pop("learning_starts") == 25000
+    # SAC scales bounded observations by default (its log-std head needs it), TD3 keeps the authors' raw states
+    assert sac_fields.pop("scale_bounded_obs") is True and td3_fields.pop("scale_bounded_obs") is False
     assert sac_fields == td3_fields
     assert SAC_ONLY <= {f.name for f in fields(sac.Args)}
 
@@ -315,7 +317,8 @@ def test_bias_scheme_and_time_limits(sac, tmp_path, truncation_as_terminal):
     run = run_dir_of(tmp_path)
     data = torch.load(run / "checkpoint.pt", weights_only=False)["replay_buffer"]["data"]
     assert len(data["obs"]) == 150 and torch.all(data["actions"] == 0)
-    assert torch.all((data["obs"] >= 200) & (data["obs"] <= 260))
+    raw = BoundedObsScaling(gym.make("MultiNormEnv-v0").observation_space).raw(data["obs"].numpy())  # stored scaled
+    assert np.all((raw >= 200) & (raw <= 260))
     assert torch.equal(data["next_obs"], data["obs"])  # s' = s + 0, also at the time limit (not the reset state)
     assert data["obs"][100] != data["obs"][99]  # a new episode started after step 100
     expected = torch.zeros(150)

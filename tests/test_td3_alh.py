@@ -1,3 +1,4 @@
+import json
 import os
 import subprocess
 import sys
@@ -69,7 +70,7 @@ def test_smoke_run_on_hopper(td3, tmp_path, variant):
 
 def test_bias_scheme_trains_from_200_260_with_zero_warmup_and_evaluates_from_0_600(td3, tmp_path):
     args = tiny_args(td3, tmp_path, bias_scheme=True, total_timesteps=100, eval_frequency=100, eval_episodes=6,
-                     save_eval_states=True)
+                     save_eval_states=True, save_model=False)
     td3.main(args)
     run = run_dir_of(tmp_path)
     states = np.load(run / "eval_states.npz")
@@ -161,6 +162,9 @@ def test_nan_loss_stops_with_loss_name_and_step_and_keeps_checkpoint(td3, tmp_pa
         td3.main(ckpt_args)
     ckpt = torch.load(run_dir_of(tmp_path) / "checkpoint.pt", weights_only=False)
     assert ckpt["step"] == 100  # written before the first update; nothing written after the failure
+    # where it stopped, for an experiment grid that counts the stop as the run's result
+    stopped = json.loads((run_dir_of(tmp_path) / "stopped.json").read_text())
+    assert stopped["step"] == 149 and stopped["value"] == "nan" and stopped["loss"].endswith("_loss")
 
 
 def cli(*flags):

@@ -1,6 +1,8 @@
 import dataclasses
+import json
 import math
 import os
+import shlex
 import subprocess
 import sys
 import typing
@@ -14,6 +16,7 @@ import torch
 import tyro
 from minari.data_collector import EpisodeBuffer
 
+from experiments import make_datasets
 from experiments.common import load_script
 from tests.conftest import ROOT, read_eval_csv, run_dir_of, scalars
 
@@ -96,7 +99,7 @@ def parse(bc, tmp_path, *flags):
 
 def test_loader_gives_exact_flat_arrays(bc, datasets):
     episodes = datasets[1]
-    data = bc.flatten_episodes(bc.load_dataset(DATASET))
+    data = bc.flatten_episodes(bc.load_dataset(DATASET)[0])
     def flat(key, part=slice(None)):
         return np.concatenate([e[key][part] for e in episodes]).astype(np.float32)
 
@@ -125,14 +128,14 @@ def test_one_normalisation_reaches_buffer_evaluation_saved_model_and_evaluate_ch
         seen["buffers"].append(to_tensors(*args, **kwargs))
         return seen["buffers"][-1]
 
-    def spy_env(dataset, obs_mean, obs_std, *args, **kwargs):
+    def spy_env(env_spec, obs_mean, obs_std, *args, **kwargs):
         seen["eval_stats"].append((obs_mean, obs_std))
-        return make_eval_env(dataset, obs_mean, obs_std, *args, **kwargs)
+        return make_eval_env(env_spec, obs_mean, obs_std, *args, **kwargs)
 
     monkeypatch.setattr(bc, "to_tensors", spy_buffer)
     monkeypatch.setattr(bc, "make_eval_env", spy_env)
     bc.main(parse(bc, tmp_path, *SMALL_HYPOTHESIS, "--save-model"))
-    dataset = bc.load_dataset(DATASET)
+    dataset, env_spec = bc.load_dataset(DATASET)
     data = bc.flatten_episodes(dataset)
     mean, std = data["obs"].mean(0), data["obs"].std(0) + 1e-3
     (buffer,) = seen["buffers"]
@@ -152,7 +155,7 @@ def test_one_normalisation_reaches_buffer_evaluation_saved_model_and_evaluate_ch
     model = bc.HypothesisModel(11, 3, hidden_dim=16)
     with torch.no_grad():
         model.h0.normal_()
-    env = make_eval_env(dataset, saved["obs_mean"].numpy(), saved["obs_std"].numpy(), model)
+    env = make_eval_env(env_spec, saved["obs_mean"].numpy(), saved["obs_std"].numpy(), model)
     raw_env = dataset.recover_environment(eval_env=True)
     obs, _ = env.reset(seed=5)
     raw, _ = raw_env.reset(seed=5)
@@ -241,7 +244,7 @@ def test_resume_gives_identical_evaluations(bc, tmp_path):
 def test_resume_refuses_other_algorithm_flags(bc, tmp_path):
     bc.main(parse(bc, tmp_path, "--no-hypothesis", "--total-timesteps", "20", "--checkpoint-frequency", "20"))
     ckpt = str(run_dir_of(tmp_path) / "checkpoint.pt")
-    with pytest.raises(bc.ConfigError, match="--alpha differ from the checkpoint's"):
+    with pytest.raises(bc.ConfigError, match="--alpha (1.0 )?differs? from the checkpoint's"):
         bc.main(parse(bc, tmp_path, "--no-hypothesis", "--alpha", "1.0", "--resume", ckpt))
 
 
@@ -255,11 +258,132 @@ def test_evaluate_checkpoint_prints_return_and_normalized_score(bc, tmp_path, ca
     assert len(returns) == 2 and "adaptive h'" in out and "mean return" in out and "normalized score" in out
     with pytest.raises(bc.ConfigError, match="pass a model file written by --save-model"):
         bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=str(run / "checkpoint.pt"), cuda=False))
-    saved = torch.load(run / "td3_bc_alh.cleanrl_model", weights_only=True)
-    saved["actor"]["fc1.weight"] = saved["actor"]["fc1.weight"][:, :5]
-    torch.save(saved, tmp_path / "cut.cleanrl_model")
-    with pytest.raises(bc.ConfigError, match="does not fit these flags' networks"):
-        bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=str(tmp_path / "cut.cleanrl_model"), cuda=False))
+
+
+@pytest.fixture(scope="module")
+def models(bc, datasets, tmp_path_factory):
+    """Model files (--save-model) of ALH+BC and of TD3+BC (no hypotheses), 20 gradient steps each."""
+    paths = {}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MINARI_DATASETS_PATH", str(datasets[0]))
+        for name, flags in {"ALH+BC": SMALL_HYPOTHESIS, "TD3+BC": ["--no-hypothesis"]}.items():
+            runs = tmp_path_factory.mktemp("models")
+            bc.main(parse(bc, runs, *flags, "--save-model", "--total-timesteps", "20"))
+            paths[name] = str(run_dir_of(runs) / "td3_bc_alh.cleanrl_model")
+    return paths
+
+
+def one_sentence(error):
+    text = str(error.value)
+    assert text.endswith(".") and "\n" not in text
+    return text
+
+
+def test_evaluate_checkpoint_needs_the_model_file_alone(bc, models, tmp_path, monkeypatch):
+    saved = torch.load(models["ALH+BC"], weights_only=True)
+    spec = json.loads(saved["env_spec"])  # the dataset's evaluation env, its time limit included
+    assert (spec["id"], spec["max_episode_steps"]) == ("Hopper-v4", EPISODE_STEPS)
+    args = bc.Args(evaluate_checkpoint=models["ALH+BC"], eval_episodes=2, cuda=False)
+    with_dataset = bc.evaluate_checkpoint(args)
+    assert len(with_dataset) == 2
+    # a model file from before they kept their env evaluates in its dataset's env: the same returns
+    old = bc.Args(evaluate_checkpoint=str(tmp_path / "old.cleanrl_model"), eval_episodes=2, cuda=False)
+    torch.save({key: value for key, value in saved.items() if key != "env_spec"}, old.evaluate_checkpoint)
+    assert bc.evaluate_checkpoint(old) == with_dataset
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "no_datasets"))
+    with monkeypatch.context() as mp:
+        for name in ("load_dataset", "list_local_datasets"):
+            mp.setattr(bc.minari, name, lambda *a, **k: pytest.fail("the evaluation opened the datasets"))
+        assert bc.evaluate_checkpoint(args) == with_dataset
+    with pytest.raises(bc.ConfigError) as error:
+        bc.evaluate_checkpoint(old)
+    assert one_sentence(error).startswith(f"{old.evaluate_checkpoint!r} was written before model files kept their "
+                                          f"evaluation environment, so it needs its dataset: no Minari dataset "
+                                          f"{DATASET!r} in {tmp_path / 'no_datasets'} (present: none); get it with "
+                                          f"`minari download {DATASET}`")
+
+
+@pytest.mark.parametrize("model, flags, message", [
+    ("ALH+BC", ["--eval-episodes", "0"], "--eval-episodes must be positive, got 0."),
+    ("ALH+BC", ["--seed", "-1"], "--seed must be"),
+    ("ALH+BC", ["--dataset-id", "test/hopper/noref-v0"],
+     "--evaluate-checkpoint takes the model's flags from its file, so --dataset-id cannot apply; drop it."),
+    ("ALH+BC", ["--hidden-dim", "8", "--no-hypothesis"], "so --hidden-dim, --no-hypothesis cannot apply; drop them."),
+    ("TD3+BC", ["--no-adaptation"], "holds a model without hypotheses, so --no-adaptation cannot apply; drop it."),
+])
+def test_evaluate_checkpoint_checks_its_flags(bc, models, model, flags, message):
+    args = tyro.cli(bc.Args, args=["--evaluate-checkpoint", models[model], "--no-cuda", *flags])
+    with pytest.raises(bc.ConfigError) as error:
+        bc.evaluate_checkpoint(args)
+    assert message in one_sentence(error)
+
+
+def renamed(state, old, new):
+    return {new if key == old else key: value for key, value in state.items()}
+
+
+@pytest.mark.parametrize("change, message", [
+    # layers renamed, resized, or a network dropped, as another version of the script could write them
+    (lambda s: {**s, "actor": renamed(s["actor"], "fc_mu.weight", "fc3.weight")},
+     "does not fit the networks of this td3_bc_alh.py (actor: RuntimeError); it was written by another version"),
+    (lambda s: {**s, "actor": {**s["actor"], "fc1.weight": s["actor"]["fc1.weight"][:, :5]}},
+     "(actor: RuntimeError); it was written by another version of the script"),
+    (lambda s: {key: value for key, value in s.items() if key != "hypothesis_model"},
+     "(hypothesis_model: KeyError); it was written by another version of the script"),
+    (lambda s: {**s, "obs_mean": s["obs_mean"][:5], "obs_std": s["obs_std"][:5]},
+     "observes the shape (11,), its state statistics have 5 dimensions; it was written by another version"),
+    # an env this machine cannot make (its package is not installed), or a spec that is not one
+    (lambda s: {**s, "env_spec": s["env_spec"].replace("gymnasium.envs.mujoco.hopper_v4", "no_such_package")},
+     "cannot make the evaluation environment that"),
+    (lambda s: {**s, "env_spec": "Hopper-v4"}, "cannot make the evaluation environment that"),
+])
+def test_model_file_from_another_version_is_one_sentence(bc, models, tmp_path, change, message):
+    path = tmp_path / "other.cleanrl_model"
+    torch.save(change(torch.load(models["ALH+BC"], weights_only=True)), path)
+    with pytest.raises(bc.ConfigError) as error:
+        bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=str(path), eval_episodes=1, cuda=False))
+    assert message in one_sentence(error)
+
+
+def test_command_line_evaluate_checkpoint_with_zero_episodes_is_one_line(models):
+    result = subprocess.run([sys.executable, str(SCRIPT), "--evaluate-checkpoint", models["ALH+BC"], "--eval-episodes",
+                             "0"], capture_output=True, text=True, timeout=120, cwd=ROOT,
+                            env={**os.environ, "COLUMNS": "400"})
+    assert result.returncode != 0 and "mean return" not in result.stdout
+    assert result.stderr.strip().splitlines() == ["td3_bc_alh.py: error: --eval-episodes must be positive, got 0."]
+
+
+@pytest.mark.parametrize("dataset_id, hint", [
+    ("alh-small/hopper/medium-v0",
+     "make it with `python experiments/make_datasets.py --preset small --envs Hopper-v4 --kinds medium`."),
+    ("alh-d4rl/walker2d/medium-replay-v0",
+     "make it with `python experiments/make_datasets.py --preset d4rl --envs Walker2d-v4 --kinds medium-replay`."),
+    ("alh-mine/hopper/medium-v0", "no server has this project's alh- datasets: make it again with the "
+                                  "experiments/make_datasets.py command that made it (its ids are"),
+    ("mujoco/hopper/medium-v0", "get it with `minari download mujoco/hopper/medium-v0` where there is internet."),
+])
+def test_missing_dataset_hint_fits_the_id(bc, tmp_path, dataset_id, hint):
+    with pytest.raises(bc.ConfigError) as error:
+        bc.main(parse(bc, tmp_path, "--dataset-id", dataset_id))
+    text = one_sentence(error)
+    assert text.startswith(f"no Minari dataset {dataset_id!r} in ") and hint in text
+    assert ("minari download" in text) == (not dataset_id.startswith("alh-"))
+    assert ("make_datasets.py" in text) == dataset_id.startswith("alh-")
+
+
+def test_make_datasets_hint_is_the_command_that_makes_that_dataset(bc):
+    for preset in make_datasets.PRESETS:
+        for env_id in make_datasets.ENV_NAMES:
+            for kind in make_datasets.KINDS:
+                dataset_id = make_datasets.dataset_id(f"alh-{preset}", env_id, kind)
+                hint = bc.dataset_hint(dataset_id)
+                assert hint.startswith("make it with `"), dataset_id
+                python, script, *argv = shlex.split(hint.split("`")[1])
+                assert (python, script) == ("python", "experiments/make_datasets.py")
+                opts = make_datasets.parse_args(argv)
+                assert opts.envs == [env_id] and kind in opts.kinds, dataset_id
+                assert make_datasets.dataset_id(opts.namespace, env_id, kind) == dataset_id
 
 
 def test_authors_rollout_resets_h_once_per_evaluation(bc, tmp_path, monkeypatch):
@@ -319,8 +443,7 @@ def test_bad_input_is_one_clear_sentence(bc, tmp_path, flags, message):
     assert message in text and text.endswith(".") and "\n" not in text
     assert not any(tmp_path.iterdir())  # refused before a run folder exists
     if "none-v0" in flags[-1]:
-        assert DATASET in text and "python experiments/make_datasets.py --preset small" in text
-        assert "minari download test/none-v0" in text
+        assert DATASET in text and "`minari download test/none-v0`" in text and "make_datasets" not in text
 
 
 def test_every_numeric_flag_is_range_checked(bc, tmp_path):
