@@ -1,6 +1,7 @@
 import copy
 import io
 
+import numpy as np
 import pytest
 import torch
 
@@ -197,3 +198,86 @@ def test_for_env_reads_spaces_and_refuses_discrete_actions():
     assert (m.obs_dim, m.action_dim, m.input_dim) == (1, 1, 3)
     with pytest.raises(TypeError, match="Box action space"):
         HypothesisModel.for_env(gym.make("CartPole-v1"))
+
+
+# ---------------------------------------------------------------------------------------------
+# The tensor contract (docs/plugin.md): numpy arrays are converted, tensors used as they are, the rest refused
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_numpy_inputs_give_the_same_results_as_the_equivalent_tensors(dtype):
+    m = make_model()
+    s, a, r = batch(64)
+    s_np, a_np, r_np = (v.numpy().astype(dtype) for v in (s, a, r))
+    x = m.tuples(s, a, r)
+    assert torch.equal(m.tuples(s_np, a_np, r_np), x) and torch.equal(m.tuples(s_np, a_np, r_np[:, None]), x)
+    assert torch.equal(m.tuples(s_np[::-1], a_np[::-1], r_np[::-1]), x.flip(0))  # negative strides too
+    assert torch.equal(m.encode(x.numpy().astype(dtype)), m.encode(x))
+    assert torch.equal(m.set_hypothesis(x.numpy().astype(dtype)), m.set_hypothesis(x))
+    h = torch.randn(8)
+    assert torch.equal(m.incremental(h.numpy().astype(dtype), x[0].numpy().astype(dtype)), m.incremental(h, x[0]))
+    indices = m.localization_indices(64, 32)
+    from_numpy = m.localized(s_np, a_np, r_np, 32, indices.numpy())
+    assert from_numpy.dtype == torch.float32 and torch.equal(from_numpy, m.localized(s, a, r, 32, indices))
+
+    twin = copy.deepcopy(m)
+    torch.manual_seed(3)
+    got = m.weak_model_update(s_np, a_np, r_np)
+    torch.manual_seed(3)
+    want = twin.weak_model_update(s, a, r)
+    assert all(torch.equal(got[key], want[key]) for key in want)
+    assert all(torch.equal(p, q) for p, q in zip(m.parameters(), twin.parameters(), strict=True))
+
+
+def test_integer_rewards_in_numpy_are_converted():
+    m = make_model()
+    s, a, _ = batch(64)
+    r = np.arange(64) % 3 - 1  # int64, e.g. a +1 / 0 / -1 reward
+    assert torch.equal(m.tuples(s, a, r), m.tuples(s, a, torch.as_tensor(r, dtype=torch.float32)))
+
+
+def test_tensors_of_the_model_dtype_and_device_are_used_as_they_are():
+    m = make_model()
+    s, a, r = batch()
+    assert all(got is given for got, given in zip(m._inputs(s=s, a=a, r=r), (s, a, r), strict=True))  # no copy
+
+
+S, A, R = batch(64)  # make_model's shapes: |s| = 3, |a| = 2, so tuples have 6 values; d_H = 8
+
+
+@pytest.mark.parametrize("call, error, fragments", [
+    (lambda m: m.tuples(S[:, :2], A, R), ValueError, ["s must have shape (B, 3)", "without h'", "got (64, 2)"]),
+    (lambda m: m.weak_model_update(S[0], A, R), ValueError, ["s must have shape (B, 3)", "got (3,)"]),
+    (lambda m: m.localized(S, A[:10], R, 32), ValueError, ["a must have shape (B, 2) = (64, 2)", "got (10, 2)"]),
+    (lambda m: m.weak_model_update(S, A, R[:, None, None]), ValueError,
+     ["r must have shape (B,) or (B, 1) = (64,) or (64, 1)", "got (64, 1, 1)"]),
+    (lambda m: m.localized(S, A, R[:1], 32), ValueError, ["r must have shape (B,) or (B, 1)", "got (1,)"]),
+    (lambda m: m.localized(S.double(), A, R, 32), TypeError,
+     ["s must be a torch.float32 tensor", "got a torch.float64 tensor", ".to(torch.float32)"]),
+    (lambda m: m.weak_model_update(S, A.to("meta"), R), ValueError,
+     ["a must be on the model's device cpu", "got a tensor on meta", ".to('cpu')"]),
+    (lambda m: m.tuples(S, A, R.tolist()), TypeError,
+     ["r must be a torch.float32 tensor or a numpy array", "got list"]),
+    (lambda m: m.tuples(S, A, R.numpy() > 0), TypeError, ["r must be", "got a numpy array of bool"]),
+    (lambda m: m.encode(torch.rand(5, 4)), ValueError, ["x must have shape (..., 6)", "got (5, 4)"]),
+    (lambda m: m.set_hypothesis(torch.rand(6)), ValueError, ["x must have shape (..., n, 6)", "got (6,)"]),
+    (lambda m: m.incremental(torch.rand(7), torch.rand(6)), ValueError, ["h must have shape (..., 8)", "got (7,)"]),
+    (lambda m: m.incremental(torch.rand(5, 8), torch.rand(4, 6)), ValueError,
+     ["x must be one tuple per hypothesis, shape (5, 6), or one set per hypothesis, shape (5, n, 6)", "got (4, 6)"]),
+    (lambda m: m.incremental(torch.rand(8), np.zeros(6, dtype=object)), TypeError, ["x must be", "of object"]),
+    (lambda m: m.localized(S, A, R, 32, torch.zeros(64, 16, dtype=torch.int64)), ValueError,
+     ["indices must have shape (B, mini_batch_size) = (64, 32)", "got (64, 16)"]),
+    (lambda m: m.localized(S, A, R, 32, torch.zeros(64, 32)), TypeError,
+     ["indices must be a torch.int64 tensor", "got a torch.float32 tensor"]),
+    (lambda m: m.localized(S, A, R, 32, np.zeros((64, 32))), TypeError,
+     ["indices must be a torch.int64 tensor or a numpy array of integers", "got a numpy array of float64"]),
+    (lambda m: m.localized(S, A, R, 65), ValueError, ["mini_batch_size must be in [1, batch size 64]", "got 65"]),
+    (lambda m: m.localization_indices(64, 32.0), TypeError, ["mini_batch_size must be an integer", "got 32.0"]),
+])
+def test_wrong_inputs_get_one_sentence_naming_the_argument(call, error, fragments):
+    with pytest.raises(error) as caught:
+        call(make_model())
+    message = str(caught.value)
+    assert "\n" not in message and message.endswith(".") and ". " not in message, message
+    for fragment in fragments:
+        assert fragment in message, (fragment, message)
