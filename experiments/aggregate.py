@@ -1,6 +1,7 @@
 """Tables and learning curves from a sweep's results folder (reads nothing else).
 
     python experiments/aggregate.py --results experiments/results/sweep_small [--out DIR]
+    python experiments/aggregate.py --authors [--out docs/authors_tables.md]
 
 Writes into --out (default: <results>/aggregate): results.md and curves_<agent>.png (the paper's
 Figures 8 and 10), ablations_<env>.png (Figure 9) when the sweep has ablations.
@@ -36,7 +37,6 @@ import csv
 import math
 import re
 import sys
-import textwrap
 from collections import defaultdict
 from pathlib import Path
 
@@ -45,6 +45,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import EngFormatter  # noqa: E402
 from scipy import stats  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -60,6 +61,8 @@ from experiments.sweep import (  # noqa: E402  (one list of offline methods and 
 FOLDER = re.compile(r"^(?P<env>[^_]+(?:_[^_]+)*?)__(?P<variant>[\w-]+)__seed(?P<seed>\d+)$")
 ABLATIONS = ("no-detach", "no-localization", "no-adaptation")
 BOOTSTRAP_RESAMPLES = 2000
+DPI = 110
+FIGURE_WIDTH = 8.0  # inches: 880 pixels at DPI, which every figure is drawn for
 AGENTS = ("td3", "ddpg", "sac")
 SCORE, RETURN = "score_mean", "mean"  # eval.csv columns: D4RL-normalised score (offline only), raw return
 LABELS = {"alh-bc": "ALH+BC", "alh": "ALH", "td3-bc": "TD3+BC", "bc": "BC",
@@ -244,48 +247,67 @@ def mean_interval(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return mean, mean - half, mean + half
 
 
+def panel_grid(panels: int, max_columns: int = 3) -> tuple[int, int]:
+    """(rows, columns) for ``panels`` panels, at most ``max_columns`` across so that a figure about 900 pixels
+    wide keeps readable panels, and balanced (4 panels: 2 x 2, not 3 + 1)."""
+    rows = -(-panels // max_columns)
+    return rows, -(-panels // rows)
+
+
+def shared_legend(fig, loc: str = "outside lower center", **kwargs) -> None:
+    """One legend for all panels, outside every axes so that it hides no curve: each label once, in the order
+    the panels drew them (a variant has one colour in every panel)."""
+    entries = {}
+    for ax in fig.axes:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            entries.setdefault(label, handle)
+    fig.legend(entries.values(), entries.keys(), loc=loc, fontsize=8, title_fontsize=8, frameon=False, **kwargs)
+
+
+def save_figure(fig, path: Path) -> None:
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
 def plot_curves(runs, variants: list[str], path: Path, title: str, xlabel: str = "training step",
                 ylabel: str = "evaluation return", authors: dict | None = None) -> None:
     """One panel per task: each variant's seed mean and half a std (the paper's band); with ``authors``, their
     mean and its 95% interval over their seeds on the same task, dashed, up to our last step."""
     envs = [e for e in runs if any(v in runs[e] for v in variants)]
-    cols = min(4, len(envs))
-    rows = -(-len(envs) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.3 * rows), squeeze=False)
+    rows, cols = panel_grid(len(envs))
+    fig, axes = plt.subplots(rows, cols, figsize=(FIGURE_WIDTH, 1.3 + 2.6 * rows), squeeze=False,
+                             layout="constrained")
     drawn_theirs = False
     for ax, env in zip(axes.flat, envs, strict=False):  # the grid may have spare axes
-        theirs, last = authors_task(env, authors), 0
-        drawn_theirs = drawn_theirs or bool(theirs and any(v in authors[theirs] for v in variants))
+        theirs = authors_task(env, authors)
+        last = max(curve_matrix(runs[env][v])[0][-1] for v in variants if v in runs[env])
         for i, variant in enumerate(variants):
+            color = f"C{i % 10}"  # one colour per variant in every panel, also where another is missing
             if variant in runs[env]:
                 steps, matrix = curve_matrix(runs[env][variant])
                 mean, std = matrix.mean(axis=0), matrix.std(axis=0)
-                color = f"C{i % 10}"  # one colour per variant in every panel, also where another is missing
                 ax.plot(steps, mean, color=color, label=f"{variant} ({len(matrix)})")
                 ax.fill_between(steps, mean - std / 2, mean + std / 2, color=color, alpha=0.2)
-                last = max(last, steps[-1])
-        for i, variant in enumerate(variants):
             if theirs and variant in authors[theirs]:
                 steps, matrix = curve_matrix(authors[theirs][variant])
                 keep = steps <= last
                 mean, low, high = (x[keep] for x in mean_interval(matrix))
-                ax.plot(steps[keep], mean, color=f"C{i % 10}", linestyle="--", linewidth=1,
-                        label=f"{variant}, authors {theirs} ({len(matrix)})")
-                ax.fill_between(steps[keep], low, high, color=f"C{i % 10}", alpha=0.08, hatch="//", linewidth=0)
-        ax.set_title(env)
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel(ylabel)
-        ax.legend(fontsize=7)
+                ax.plot(steps[keep], mean, color=color, linestyle="--", linewidth=1,
+                        label=f"{variant}, authors ({len(matrix)})")
+                ax.fill_between(steps[keep], low, high, color=color, alpha=0.08, hatch="//", linewidth=0)
+                drawn_theirs = True
+        ax.set_title("/\n".join(env.rsplit("/", 1)), fontsize=9)  # a dataset id on two lines fits its panel
+        ax.set_xlabel(xlabel, fontsize=8)
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.xaxis.set_major_formatter(EngFormatter(sep=""))  # 150k, not 150000: the labels stay apart
+        ax.tick_params(labelsize=8)
     for ax in list(axes.flat)[len(envs):]:
         ax.axis("off")
-    heading = [f"{title} (band: half a std over seeds; legend: number of seeds)"]
-    if drawn_theirs:
-        heading.append(f"dashed: the authors' runs ({SOURCE}), mean and 95% interval over their seeds")
-    # about 13 characters per inch at font size 9: wrapped, the heading fits a one-panel figure too
-    fig.suptitle("\n".join(textwrap.fill(line, int(13 * 4.5 * cols)) for line in heading), fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    drawn = [v for v in variants if any(v in runs[e] for e in envs)]
+    key = "(n): seeds; band: half a std over seeds" + ("; hatched: the authors' 95% interval" if drawn_theirs else "")
+    shared_legend(fig, ncols=min(4, len(drawn)), title=key)
+    fig.suptitle(f"{title}; dashed: the authors' runs" if drawn_theirs else title, fontsize=10)
+    save_figure(fig, path)
 
 
 def number(x: float, digits: int) -> str:
@@ -348,9 +370,10 @@ def table2_lines(runs, env: str, agent: str) -> list[str]:
     return lines
 
 
-def report(runs, out: Path, authors: dict | None = None) -> str:
+def report(runs, out: Path, authors: dict | None = None, steps: list[int] | None = None) -> str:
     """Tables 1 and 2, the final-score statistics and the curves of an online grid; ``authors`` (their runs,
-    authors_runs.mujoco_runs()) adds their numbers at our steps and their curves beside ours."""
+    authors_runs.mujoco_runs()) adds their numbers at ``steps`` (default: 1/3, 2/3 and all of our budget) and
+    their curves beside ours."""
     variants = sorted({v for per in runs.values() for v in per})
     lines = table1_lines(runs, variants, "Table 1: best seed-averaged evaluation return")
     scores = final_scores(runs)
@@ -371,7 +394,7 @@ def report(runs, out: Path, authors: dict | None = None) -> str:
             plot_curves(runs, main_variants, out / f"curves_{agent}.png", f"{agent.upper()}: plain, ALH-g and ALH-a",
                         authors=authors)
     if authors:
-        lines += authors_comparison_lines(runs, authors)
+        lines += authors_comparison_lines(runs, authors, steps)
     return "\n".join(lines) + "\n"
 
 
@@ -529,9 +552,10 @@ def comparison_steps(ours: dict, theirs: dict, fractions=(1 / 3, 2 / 3, 1.0)) ->
     return sorted({min(common, key=lambda c: abs(c - q * ours_last)) for q in fractions}) if common else []
 
 
-def authors_comparison_lines(runs, authors) -> list[str]:
-    """Per task and variant of our grid that the authors ran: our mean ± std beside theirs at fixed steps, and
-    each ALH variant minus the plain agent of the same learner with a bootstrap interval, ours and theirs."""
+def authors_comparison_lines(runs, authors, steps: list[int] | None = None) -> list[str]:
+    """Per task and variant of our grid that the authors ran: our mean ± std beside theirs at ``steps`` (default:
+    those nearest to 1/3, 2/3 and all of our budget), and each ALH variant minus the plain agent of the same
+    learner with a bootstrap interval, ours and theirs."""
     lines = ["", f"## Beside the authors' runs ({SOURCE})", "",
              "| task | variant | step | ours | authors | ours: minus plain [95% CI] | authors: minus plain [95% CI] |",
              "|---|---|---|---|---|---|---|"]
@@ -542,7 +566,7 @@ def authors_comparison_lines(runs, authors) -> list[str]:
             continue
         theirs = {v: authors[theirs_env][v] for v in per if v in authors[theirs_env]}
         compared.append(f"{env} beside their {theirs_env}")
-        for step in comparison_steps(per, theirs):
+        for step in steps or comparison_steps(per, theirs):
             for variant in sorted(per):
                 plain = variant.split("-")[0] + "-plain"
                 cells = []
@@ -555,8 +579,10 @@ def authors_comparison_lines(runs, authors) -> list[str]:
                 lines.append(f"| {env} | {variant} | {step} | " + " | ".join(cells) + " |")
     if not compared:
         return []
-    return lines + ["", "Mean ± std over seeds (number of seeds) of the evaluation return at the steps nearest to "
-                        "1/3, 2/3 and all of our budget; 'minus plain': the variant's mean minus the plain agent's of "
+    at = ("the steps " + ", ".join(map(str, steps)) if steps
+          else "the steps nearest to 1/3, 2/3 and all of our budget")
+    return lines + ["", f"Mean ± std over seeds (number of seeds) of the evaluation return at {at}; 'minus plain': "
+                        "the variant's mean minus the plain agent's of "
                         "the same learner at that step, with a 95% percentile-bootstrap interval (each group's seeds "
                         f"resampled on their own, {BOOTSTRAP_RESAMPLES} resamples); '–' in the authors' columns: a "
                         "variant they did not run (SAC, say). Tasks: " + "; ".join(compared)
@@ -603,8 +629,10 @@ def plot_offline_beside_authors(runs, authors, methods: list[str], path: Path) -
     pairs = [(d, authors_dataset(d, authors)) for d in runs if authors_dataset(d, authors)]
     if not pairs:
         return
-    fig, axes = plt.subplots(1, len(pairs), figsize=(4.8 * len(pairs), 3.6), squeeze=False)
-    for ax, (dataset, theirs) in zip(axes[0], pairs, strict=True):
+    rows, cols = panel_grid(len(pairs))
+    fig, axes = plt.subplots(rows, cols, figsize=(FIGURE_WIDTH, 1.5 + 2.6 * rows), squeeze=False,
+                             layout="constrained")
+    for ax, (dataset, theirs) in zip(axes.flat, pairs, strict=False):  # the grid may have spare axes
         for i, method in enumerate(methods):
             for group, style, who in ((runs[dataset], "-", "ours"), (authors[theirs], "--", "authors")):
                 if method in group:
@@ -614,14 +642,14 @@ def plot_offline_beside_authors(runs, authors, methods: list[str], path: Path) -
                             label=f"{LABELS[method]}, {who} ({len(matrix)})")
         ax.set_xscale("log")
         ax.set_title(f"{dataset}\nbeside {theirs}", fontsize=8)
-        ax.set_xlabel("gradient step (log scale)")
-        ax.set_ylabel("normalised score")
-        ax.legend(fontsize=6)
-    fig.suptitle(f"Offline: ours (solid) and the authors' runs (dashed, {SOURCE}); means over seeds; the datasets "
-                 "differ", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+        ax.set_xlabel("gradient step (log scale)", fontsize=8)
+        ax.set_ylabel("normalised score", fontsize=8)
+        ax.tick_params(labelsize=8)
+    for ax in list(axes.flat)[len(pairs):]:
+        ax.axis("off")
+    shared_legend(fig, ncols=min(4, len(methods)), title="(n): seeds")
+    fig.suptitle("Offline, means over seeds: ours (solid), the authors' on D4RL (dashed)", fontsize=10)
+    save_figure(fig, path)
 
 
 PAPER_TASKS = ["HalfCheetah-v3", "Hopper-v3", "Walker2d-v3", "Ant-v3", "Humanoid-v3", "Reacher-v2",
@@ -637,14 +665,23 @@ PAPER_TABLE4 = {("Max", "no-detach"): (36.92, 2.56), ("Max", "no-localization"):
                 ("Average", "no-localization"): (99.70, 88.31), ("Average", "no-adaptation"): (97.98, 98.62)}
 
 
+AUTHORS_PAGE = "docs/authors_tables.md"  # authors_report(), committed: a reader sees it without running anything
+
+
 def authors_report() -> str:
     """The paper's Tables 1 to 4 from the authors' published runs alone, with this file's aggregation."""
     online = mujoco_runs()
     online = {env: online[env] for env in PAPER_TASKS}
     offline = as_datasets(offline_runs())
-    lines = [f"# The paper's tables from the authors' published runs ({SOURCE})", "",
-             "Their tasks are gym's v2/v3 (mujoco-py) and D4RL's -v2 datasets; best point of the seed-averaged "
-             "curve up to 1M steps, ± the std across seeds there.", ""]
+    lines = ["# The paper's tables from the authors' published runs", "",
+             "Tables 1 to 4 of \"Augmenting Decision with Hypothesis in Reinforcement Learning\" (ICML 2024) from "
+             f"the per-seed evaluation results its authors published ({SOURCE}), which "
+             "[experiments/reference/authors](../experiments/reference/authors/README.md) holds as CSV with their "
+             "provenance: every number here comes from the authors' runs, none from a run of this project. Their "
+             "tasks are gym's v2/v3 (mujoco-py) and D4RL's -v2 datasets; a cell is the best point of the "
+             "seed-averaged curve up to 1M steps, ± the std across seeds there. Where these cells and the printed "
+             "tables differ, [the README](../README.md#the-papers-tables-from-the-authors-own-runs) lists it.", "",
+             f"Regenerate this page with `python experiments/aggregate.py --authors --out {AUTHORS_PAGE}`.", ""]
     lines += table1_lines(online, PAPER_TABLE1, "Table 1: TD3 with ALH and the baselines (the paper's columns)",
                           TABLE1_LABELS.get)
     lines += ["", *table1_lines(online, ["ddpg-alh-a", "ddpg-alh-g", "ddpg-plain"],
@@ -675,18 +712,21 @@ def authors_report() -> str:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, help="a results folder of experiments/sweep.py")
-    parser.add_argument("--out", type=Path, default=None, help="default: <results>/aggregate")
+    parser.add_argument("--out", type=Path, default=None,
+                        help=f"default: <results>/aggregate; with --authors, a markdown file to write ({AUTHORS_PAGE})")
     parser.add_argument("--authors", action="store_true",
                         help="print the paper's Tables 1 to 4 from the authors' published runs alone "
                              "(experiments/reference/authors); no --results needed")
+    parser.add_argument("--compare-at", type=int, nargs="+", default=None, metavar="STEP",
+                        help="online: the evaluation steps at which ours and the authors' runs are compared (default: "
+                             "those nearest to 1/3, 2/3 and all of our budget)")
     parser.add_argument("--beside-authors", action=argparse.BooleanOptionalAction, default=True,
                         help="put the authors' runs of the same tasks beside ours in the report of --results")
     opts = parser.parse_args(argv)
     if opts.authors:
         text = authors_report()
         if opts.out:
-            opts.out.mkdir(parents=True, exist_ok=True)
-            (opts.out / "results.md").write_text(text)
+            opts.out.write_text(text)
         print(text)
         return
     if opts.results is None:
@@ -698,7 +738,7 @@ def main(argv=None):
     if is_offline(runs, column):
         text = offline_report(runs, out, column == SCORE, offline_runs() if opts.beside_authors else None)
     else:
-        text = report(runs, out, mujoco_runs() if opts.beside_authors else None)
+        text = report(runs, out, mujoco_runs() if opts.beside_authors else None, opts.compare_at)
     (out / "results.md").write_text(text)
     print(text)
     print(f"written to {out}")

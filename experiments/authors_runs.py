@@ -114,5 +114,6 @@ def case_study_runs() -> dict[tuple[str, str], list[dict]]:
         runs[(agent, scheme)].append({
             "seed": seed, "steps": np.array([p[0] for p in points]), "returns": np.array([p[1] for p in points]),
             "near": {p[0]: p[2] for p in points}, "value_peak": {p[0]: p[3] for p in points},
-            "values": run["values"], "value_grid": VALUE_GRID, "wall_s": None, "states": None})
+            "values": run["values"], "value_grid": VALUE_GRID, "wall_s": None, "states": None,
+                 "stopped": None})
     return dict(runs)

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from cleanrl_alh.run_files import obs_scaling  # noqa: E402
+from cleanrl_alh.run_files import STOPPED, obs_scaling  # noqa: E402
 from envs import VALUE_GRID, value_curve  # noqa: E402
 from experiments.common import ROOT, is_done, load_script, run_all, run_dir_inside  # noqa: E402
 
@@ -48,9 +48,31 @@ BASE_AGENTS = {"td3": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"],
                "sac": ["--no-hypothesis"], "sac-alh-g": [], "sac-alh-a": ["--adaptive"]}
 # The input scale each agent's script does not default to, as an agent of its own whose folder, done.json and
 # argv say so: td3_alh.py feeds raw states by default (the authors'), sac_alh.py scaled ones (docs/design.md).
+DEFAULT_SCALE = {"td3": "raw", "sac": "scaled"}
 OTHER_SCALE = {"td3": ("scaled", "--scale-bounded-obs"), "sac": ("raw", "--no-scale-bounded-obs")}
-AGENTS = {**BASE_AGENTS, **{f"{agent}-{OTHER_SCALE[base_agent(agent)][0]}": [*flags, OTHER_SCALE[base_agent(agent)][1]]
-                            for agent, flags in BASE_AGENTS.items()}}
+# in report order: each learner's agents at its script's input scale, then at the other
+AGENTS = {f"{agent}-{OTHER_SCALE[base][0]}" if other else agent: [*flags, OTHER_SCALE[base][1]] if other else flags
+          for base in OTHER_SCALE for other in (False, True)
+          for agent, flags in BASE_AGENTS.items() if base_agent(agent) == base}
+
+
+def input_scale(agent: str) -> str:
+    """'raw' or 'scaled': the states an agent's networks and hypothesis model saw."""
+    base = base_agent(agent)
+    other = OTHER_SCALE[base][0]
+    return other if agent.endswith(f"-{other}") else DEFAULT_SCALE[base]
+
+
+def plain_agent(agent: str) -> str:
+    """The plain learner at the agent's own input scale: what a hypothesis is compared with."""
+    base = base_agent(agent)
+    return f"{base}-{OTHER_SCALE[base][0]}" if input_scale(agent) == OTHER_SCALE[base][0] else base
+
+
+def at_other_scale(agent: str) -> str:
+    """The same agent at the other input scale (td3 <-> td3-scaled, sac-raw <-> sac)."""
+    other = OTHER_SCALE[base_agent(agent)][0]
+    return agent[: -len(other) - 1] if agent.endswith(f"-{other}") else f"{agent}-{other}"
 AGENT_SCRIPTS = {agent: "sac_alh" if agent.startswith("sac") else "td3_alh" for agent in AGENTS}
 DEFAULT_AGENTS = ["td3", "alh-g", "alh-a"]  # the paper's grid
 CRITICS = {"td3_alh": "QNetwork", "sac_alh": "SoftQNetwork"}  # each script's critic class
@@ -67,8 +89,14 @@ def record_value_curve(folder: Path) -> None:
     """After a run: the critic's value curve over VALUE_GRID at the end of training, with the h' left at
     the end of the last evaluation episode for an ALH critic (as the authors did), as value_curve.npz;
     the run's eval.csv, eval_states.npz and (runs with --save-value-curves) value_curves.npz beside it.
-    The critics are those of the script that made the run (the model file's "script")."""
+    The critics are those of the script that made the run (the model file's "script"). A run that stopped
+    on a non-finite loss saved no model: its files up to there and stopped.json are what it leaves."""
     run = run_dir_inside(folder)
+    for name in ("eval.csv", "eval_states.npz", "value_curves.npz", STOPPED):
+        if (run / name).is_file():
+            shutil.copy(run / name, folder / name)
+    if (run / STOPPED).is_file():  # stopped on a non-finite loss: no model file, its value curves are what it has
+        return
     (model_file,) = run.glob("*.cleanrl_model")
     saved = torch.load(model_file, map_location="cpu", weights_only=True)
     script = load_script(saved["script"])
@@ -84,9 +112,6 @@ def record_value_curve(folder: Path) -> None:
                           saved["args"].get("scale_bounded_obs", False))
     raw, normalised = value_curve(script.twin_q_min(qf1, qf2, h, "cpu", scaling), VALUE_GRID)
     np.savez(folder / "value_curve.npz", grid=VALUE_GRID, raw=raw, normalised=normalised)
-    for name in ("eval.csv", "eval_states.npz", "value_curves.npz"):
-        if (run / name).is_file():
-            shutil.copy(run / name, folder / name)
 
 
 def reuse_finished(todo, sources: list[Path]) -> int:

@@ -42,7 +42,7 @@ OUTPUT_ONLY_FLAGS = ("--save-value-curves",)
 def run_identity(config: dict) -> dict:
     """A run's config without what does not change its numbers: the last invocation's timing, and the
     output-only flags of its argv."""
-    identity = {k: v for k, v in config.items() if k not in ("wall_s", "resumed")}
+    identity = {k: v for k, v in config.items() if k not in ("wall_s", "resumed", "stopped")}
     if "argv" in identity:
         identity["argv"] = [a for a in identity["argv"] if a not in OUTPUT_ONLY_FLAGS]
     return identity
@@ -53,11 +53,15 @@ def is_done(folder: Path, config: dict) -> bool:
     return marker.is_file() and run_identity(json.loads(marker.read_text())) == run_identity(config)
 
 
-def mark_done(folder: Path, config: dict, wall_s: float | None = None, resumed: bool = False) -> None:
+def mark_done(folder: Path, config: dict, wall_s: float | None = None, resumed: bool = False,
+              stopped: dict | None = None) -> None:
     """done.json: the run's config, plus the wall time of the invocation that finished it and whether
-    that invocation resumed a checkpoint (then wall_s covers only the last part of the run)."""
+    that invocation resumed a checkpoint (then wall_s covers only the last part of the run), and for a run
+    that stopped on a non-finite loss, where (``stopped``: step, loss and value)."""
     tmp = folder / (DONE + ".tmp")
     record = config if wall_s is None else {**config, "wall_s": round(wall_s, 1), "resumed": resumed}
+    if stopped is not None:
+        record = {**record, "stopped": stopped}
     tmp.write_text(json.dumps(record, indent=1, sort_keys=True))
     os.replace(tmp, folder / DONE)
 
@@ -65,13 +69,21 @@ def mark_done(folder: Path, config: dict, wall_s: float | None = None, resumed: 
 FINISH_FAILED = -1000  # run_one's code for a run that ended well but whose ``finish`` raised
 
 
+def stop_record(folder: Path) -> dict | None:
+    """What the run of ``folder`` wrote when it stopped on a non-finite loss (run_files.STOPPED), or None."""
+    records = sorted(folder.glob("runs/*/stopped.json"))
+    return json.loads(records[-1].read_text()) if records else None
+
+
 def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[Path, int | None]:
     """Run `python <argv> --runs-dir folder/runs`, logging to folder/log.txt.
 
     An unfinished folder resumes from its checkpoint when it has one (argv should then carry
     --checkpoint-frequency), else it is cleared first. ``finish(folder)`` runs after a successful
-    run, before the folder is marked done. A run that another command is running right now (two
-    sweeps over one results folder) is left to it. Returns (folder, exit code, or None when left)."""
+    run, before the folder is marked done. A run that stops on a non-finite loss has a result too (its
+    evaluations up to there): it is finished and marked done with where it stopped, not retried. A run that
+    another command is running right now (two sweeps over one results folder) is left to it. Returns
+    (folder, exit code, or None when left); 0 for a run that stopped on a non-finite loss."""
     folder.parent.mkdir(parents=True, exist_ok=True)
     with open(folder.parent / f".{folder.name}.lock", "w") as lock:
         try:
@@ -91,6 +103,9 @@ def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[P
         with open(folder / "log.txt", "a") as log:
             code = subprocess.call([sys.executable, *argv, "--runs-dir", str(folder / "runs")],
                                    stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+        stopped = stop_record(folder) if code != 0 else None
+        if stopped is not None:
+            code = 0
         if code == 0 and finish is not None:
             try:
                 finish(folder)
@@ -99,7 +114,7 @@ def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[P
                     log.write(f"finishing the run failed: {type(e).__name__}: {e}\n")
                 code = FINISH_FAILED
         if code == 0:
-            mark_done(folder, config, time.time() - start, resumed=bool(checkpoints))
+            mark_done(folder, config, time.time() - start, resumed=bool(checkpoints), stopped=stopped)
     return folder, code
 
 
@@ -109,6 +124,9 @@ def report(folder: Path, code: int | None, n: int, total: int) -> None:
     else:
         why = "its results could not be recorded" if code == FINISH_FAILED else f"exit {code}"
         status = "done" if code == 0 else f"FAILED ({why}, see {folder / 'log.txt'})"
+        stopped = json.loads((folder / DONE).read_text()).get("stopped") if code == 0 else None
+        if stopped:
+            status += f" (stopped at step {stopped['step']}: {stopped['loss']} became {stopped['value']})"
     print(f"[{n}/{total}] {folder.name}: {status}", flush=True)
 
 

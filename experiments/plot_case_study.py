@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import re
 import sys
 from collections import defaultdict
@@ -38,18 +37,33 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import PowerNorm  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 from PIL import Image  # noqa: E402  (a dependency of matplotlib)
+from scipy import stats  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from envs import GLOBAL_MAXIMUM, multinorm_reward  # noqa: E402
+from experiments.aggregate import panel_grid, shared_legend  # noqa: E402
 from experiments.authors_runs import CASE_STUDY_STEPS, SOURCE, case_study_runs  # noqa: E402
-from experiments.case_study import AGENTS, DEFAULT_RESULTS, SCHEMES, base_agent  # noqa: E402
+from experiments.case_study import (  # noqa: E402
+    AGENTS,
+    BASE_AGENTS,
+    DEFAULT_RESULTS,
+    SCHEMES,
+    at_other_scale,
+    input_scale,
+    plain_agent,
+)
 
 LABELS = {"td3": "TD3", "alh-g": "ALH-g", "alh-a": "ALH-a", "sac": "SAC", "sac-alh-g": "SAC ALH-g",
-          "sac-alh-a": "SAC ALH-a"}
+          "sac-alh-a": "SAC ALH-a", "td3-scaled": "TD3 scaled", "alh-g-scaled": "ALH-g scaled",
+          "alh-a-scaled": "ALH-a scaled", "sac-raw": "SAC raw", "sac-alh-g-raw": "SAC ALH-g raw",
+          "sac-alh-a-raw": "SAC ALH-a raw"}
 COLOURS = {"td3": "tab:orange", "alh-g": "tab:blue", "alh-a": "tab:green", "sac": "tab:red", "sac-alh-g": "tab:purple",
-           "sac-alh-a": "tab:olive"}
+           "sac-alh-a": "tab:olive", "td3-scaled": "saddlebrown", "alh-g-scaled": "navy", "alh-a-scaled": "darkgreen",
+           "sac-raw": "darkred", "sac-alh-g-raw": "indigo", "sac-alh-a-raw": "darkolivegreen"}
 # "Near the global maximum": the band of the authors' state histograms (99 bins over [-10, 610]) whose bin
 # centres lie within 30 of 480, i.e. s in [447.17, 509.80), so that our fractions and those of the authors'
 # published runs mean the same thing.
@@ -58,12 +72,12 @@ _CENTRES = (AUTHORS_BIN_EDGES[:-1] + AUTHORS_BIN_EDGES[1:]) / 2
 _IN_BAND = np.flatnonzero(np.abs(_CENTRES - GLOBAL_MAXIMUM) <= 30.0)
 NEAR_BAND = (float(AUTHORS_BIN_EDGES[_IN_BAND[0]]), float(AUTHORS_BIN_EDGES[_IN_BAND[-1] + 1]))
 ARRIVAL_FRACTION = 0.5  # an evaluation "is at 480" when at least this fraction of its states is near 480
-Z95 = 1.959964  # two-sided 95% standard normal quantile
 STATE_BINS = np.linspace(0, 600, 61)
 MAX_COLUMNS = 100  # evaluations per state-figure panel; more are pooled (a 2M-step run has 400)
 SUMMARY_FRACTIONS = (0.5, 0.75, 1.0)  # fixed-step table: these fractions of the last common evaluation step
 VALUE_PEAK_STEPS = (50_000, 100_000)  # where the value-peak table compares ours with the authors' runs
 DPI = 100
+FIGURE_WIDTH = 9.0  # inches: 900 pixels at DPI, which every figure is drawn for
 FOLDER = re.compile(r"^(?P<agent>[\w-]+)__(?P<scheme>[\w-]+)__seed(?P<seed>\d+)$")
 STEP_FORMAT = FuncFormatter(lambda x, _: f"{x / 1e6:g}M" if abs(x) >= 1e6 else f"{x / 1000:g}k")
 
@@ -98,7 +112,8 @@ def load_results(results: Path):
     """{(agent, scheme): [per-seed dict]} of the finished runs (done.json is written last, so a folder without
     it is still running), seeds ascending. Each dict: seed, steps, returns, states ({step: states}), near
     ({step: fraction near 480}), values ({step: normalised value curve}), value_grid, value_peak ({step: s of
-    the curve's maximum}) and wall_s; experiments/authors_runs.py builds the same dicts from the authors' runs."""
+    the curve's maximum}), wall_s and stopped (the step of a stop on a non-finite loss, or None);
+    experiments/authors_runs.py builds the same dicts from the authors' runs."""
     runs = defaultdict(list)
     for folder in sorted(results.iterdir()):
         match = FOLDER.match(folder.name)
@@ -112,7 +127,8 @@ def load_results(results: Path):
             {"seed": int(match["seed"]), "steps": steps, "returns": returns, "states": states,
              "near": {step: fraction_near_maximum(x) for step, x in states.items()}, "values": values,
              "value_grid": grid, "value_peak": {step: float(grid[np.argmax(v)]) for step, v in values.items()},
-             "wall_s": None if done.get("resumed") else done.get("wall_s")})
+             "wall_s": None if done.get("resumed") else done.get("wall_s"),
+             "stopped": done["stopped"]["step"] if done.get("stopped") else None})
     if not runs:
         raise SystemExit(f"plot_case_study.py: error: no finished runs in {results}; run experiments/case_study.py")
     return {key: sorted(seeds, key=lambda r: r["seed"]) for key, seeds in runs.items()}
@@ -135,46 +151,40 @@ def arrival_step(near_by_step: dict[int, float], threshold: float = ARRIVAL_FRAC
     return None
 
 
-def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """The Wilson score interval of a binomial proportion successes / n.
+def wilson_interval(successes: int, n: int) -> tuple[float, float]:
+    """The 95% Wilson score interval (without continuity correction) of a binomial proportion successes / n.
 
     Chosen over the normal (Wald) interval because with 10 seeds the counts 0 and n are likely,
     where Wald collapses to a zero-width interval; Wilson stays inside [0, 1] and is informative."""
-    if n <= 0 or not 0 <= successes <= n:
-        raise ValueError(f"need 0 <= successes <= n and n > 0, got {successes} of {n}")
-    p = successes / n
-    denominator = 1 + z**2 / n
-    centre = (p + z**2 / (2 * n)) / denominator
-    half_width = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denominator
-    return max(0.0, centre - half_width), min(1.0, centre + half_width)
+    ci = stats.binomtest(successes, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return ci.low, ci.high
 
 
-def _hypergeometric(successes: int, n: int, base_successes: int, base_n: int):
-    """P(A gets k of the pooled arrivals) for every possible k, with arrivals shuffled at random over the
-    pooled seeds (A has n of them); returns ({k: probability}, observed k)."""
-    for k, m in ((successes, n), (base_successes, base_n)):
-        if m <= 0 or not 0 <= k <= m:
-            raise ValueError(f"need 0 <= successes <= n and n > 0, got {k} of {m}")
-    pooled, total = successes + base_successes, n + base_n
-    ks = range(max(0, pooled - base_n), min(pooled, n) + 1)
-    return {k: math.comb(pooled, k) * math.comb(total - pooled, n - k) / math.comb(total, n) for k in ks}, successes
+def contingency_table(successes: int, n: int, other_successes: int, other_n: int) -> list[list[int]]:
+    """Rows: the two groups; columns: seeds that arrived, seeds that did not (scipy rejects negative counts)."""
+    return [[successes, n - successes], [other_successes, other_n - other_successes]]
 
 
 def fisher_one_sided(successes: int, n: int, base_successes: int, base_n: int) -> float:
     """One-sided Fisher exact test that group A (successes of n) arrives more often than the baseline
-    (base_successes of base_n): the probability that A gets at least ``successes`` of the pooled arrivals.
-
-    Written out with math.comb because it is a few lines and scipy is not a dependency."""
-    probabilities, observed = _hypergeometric(successes, n, base_successes, base_n)
-    return min(1.0, sum(p for k, p in probabilities.items() if k >= observed))
+    (base_successes of base_n): the probability that A gets at least ``successes`` of the pooled arrivals."""
+    return stats.fisher_exact(contingency_table(successes, n, base_successes, base_n), alternative="greater").pvalue
 
 
 def fisher_two_sided(successes: int, n: int, other_successes: int, other_n: int) -> float:
     """Two-sided Fisher exact test that two groups arrive at different rates: the probability of every split
-    of the pooled arrivals that is no more likely than the observed one (R's and scipy's definition)."""
-    probabilities, observed = _hypergeometric(successes, n, other_successes, other_n)
-    limit = probabilities[observed] * (1 + 1e-7)  # ties in probability count, whatever the rounding
-    return min(1.0, sum(p for p in probabilities.values() if p <= limit))
+    of the pooled arrivals that is no more likely than the observed one."""
+    return stats.fisher_exact(contingency_table(successes, n, other_successes, other_n)).pvalue
+
+
+def complete(seeds) -> list[dict]:
+    """The runs that reached their budget: one that stopped on a non-finite loss has no evaluation after it."""
+    return [r for r in seeds if r.get("stopped") is None]
+
+
+def at_maximum_at_the_end(run) -> bool:
+    """Whether a run's last evaluation still meets the arrival criterion (False for a run that stopped)."""
+    return run.get("stopped") is None and run["near"][max(run["near"])] >= ARRIVAL_FRACTION
 
 
 def common_steps(seeds) -> list[int]:
@@ -199,16 +209,21 @@ def mean_std(values) -> str:
 
 
 def budget(runs) -> int:
-    """The last evaluation step every run of the folder has: the budget the comparisons with the authors use."""
-    return common_steps([r for group in runs.values() for r in group])[-1]
+    """The last evaluation step every run of the folder that was not stopped has: the budget the comparisons use."""
+    return common_steps(complete([r for group in runs.values() for r in group]))[-1]
 
 
-def arrival_cell(arrival: int | None, limit: int | None = None) -> str:
+def arrival_cell(arrival: int | None, limit: int | None = None, run: dict | None = None) -> str:
     """'never', the step, or the step in parentheses when it comes after ``limit`` (the authors' runs
-    arriving after our budget)."""
+    arriving after our budget); with ``run``: 'stopped at N' for a run that stopped on a non-finite loss, and
+    the step starred when the run is no longer at 480 at its last evaluation."""
+    if run is not None and run.get("stopped") is not None:
+        return f"stopped at {run['stopped']}"
     if arrival is None:
         return "never"
-    return f"({arrival})" if limit is not None and arrival > limit else str(arrival)
+    if limit is not None and arrival > limit:
+        return f"({arrival})"
+    return f"{arrival}*" if run is not None and not at_maximum_at_the_end(run) else str(arrival)
 
 
 def arrival_table(runs, authors=None) -> str:
@@ -218,8 +233,9 @@ def arrival_table(runs, authors=None) -> str:
     limit = budget(runs)
     lines = ["| scheme | agent | " + " | ".join(f"seed {s}" for s in seeds) + " |", "|---|---|" + "---|" * len(seeds)]
     for scheme, agent in present(runs):
-        by_seed = {r["seed"]: arrival_step(r["near"]) for r in runs[(agent, scheme)]}
-        cells = ["" if s not in by_seed else arrival_cell(by_seed[s]) for s in seeds]
+        by_seed = {r["seed"]: r for r in runs[(agent, scheme)]}
+        cells = ["" if s not in by_seed else arrival_cell(arrival_step(by_seed[s]["near"]), run=by_seed[s])
+                 for s in seeds]
         lines.append(f"| {scheme} | {LABELS[agent]} | " + " | ".join(cells) + " |")
         if authors and (agent, scheme) in authors:
             cells = [arrival_cell(arrival_step(r["near"]), limit) for r in authors[(agent, scheme)]]
@@ -228,7 +244,9 @@ def arrival_table(runs, authors=None) -> str:
     lines += ["", f"Arrival step of each run: the first evaluation step at which at least {ARRIVAL_FRACTION:g} of "
               f"all states visited by that evaluation's episodes (starts from U(0, 600)) lie near s = 480, in "
               f"[{NEAR_BAND[0]:.2f}, {NEAR_BAND[1]:.2f}) (the authors' histogram bins whose centres lie within 30 "
-              "of 480). 'never': not within the run's budget; blank: run not finished."]
+              "of 480); starred: no longer at 480 at the run's last evaluation. 'never': not within the run's "
+              "budget; 'stopped at N': the run stopped on a non-finite loss at step N (counted as not arrived); "
+              "blank: run not finished."]
     if authors:
         lines.append(f"Rows '(authors)': the authors' published runs ({SOURCE}), their seeds 0 to 9 in the columns "
                      f"of seeds 1 to 10, over their 2M steps; in parentheses: arrivals after our budget ({limit} "
@@ -237,8 +255,10 @@ def arrival_table(runs, authors=None) -> str:
 
 
 def arrivals_by(seeds, limit: int | None = None) -> list[int]:
-    """The arrival steps of the runs that arrive (by ``limit``, when given)."""
-    return [a for a in (arrival_step(r["near"]) for r in seeds) if a is not None and (limit is None or a <= limit)]
+    """The arrival steps of the runs that arrive (by ``limit``, when given); a run that stopped on a non-finite
+    loss counts as not arrived."""
+    steps = (arrival_step(r["near"]) for r in complete(seeds))
+    return [a for a in steps if a is not None and (limit is None or a <= limit)]
 
 
 def rates_table(runs) -> str:
@@ -247,19 +267,23 @@ def rates_table(runs) -> str:
     arrived = {key: arrivals_by(seeds) for key, seeds in runs.items()}
     for scheme, agent in present(runs):
         seeds, arrivals = runs[(agent, scheme)], arrived[(agent, scheme)]
-        staying = sum(r["near"][max(r["near"])] >= ARRIVAL_FRACTION for r in seeds)
+        staying = sum(at_maximum_at_the_end(r) for r in seeds)
+        stopped = len(seeds) - len(complete(seeds))
         low, high = wilson_interval(len(arrivals), len(seeds))
-        base = (base_agent(agent), scheme)
+        base = (plain_agent(agent), scheme)
         p = ("–" if agent == base[0] or base not in runs
              else f"{fisher_one_sided(len(arrivals), len(seeds), len(arrived[base]), len(runs[base])):.3f}")
         median = f"{np.median(arrivals):.0f}" if arrivals else "–"
-        lines.append(f"| {scheme} | {LABELS[agent]} | {len(seeds)} | {common_steps(seeds)[-1]} | {len(arrivals)} "
+        n = f"{len(seeds)}" + (f" ({stopped} stopped)" if stopped else "")
+        lines.append(f"| {scheme} | {LABELS[agent]} | {n} | {common_steps(complete(seeds) or seeds)[-1]} "
+                     f"| {len(arrivals)} "
                      f"| {len(arrivals) / len(seeds):.2f} | [{low:.2f}, {high:.2f}] | {p} | {median} | {staying} |")
     lines += ["", "'arrived': seeds with an arrival step (table above) within their budget; 'rate': arrived / seeds, "
-              f"with its 95% Wilson score interval (z = {Z95}); 'p vs plain': one-sided Fisher exact test that the "
-              "agent arrives more often than the plain learner (TD3, or SAC for the SAC agents) under the same "
-              "scheme (small: unlikely by chance); 'median arrival step': over the seeds that arrived only; 'at 480 "
-              "at the last step': seeds whose last evaluation still meets the arrival criterion."]
+              "with its 95% Wilson score interval (no continuity correction); 'p vs plain': one-sided Fisher exact "
+              "test that the agent arrives more often than the plain learner (TD3, or SAC for the SAC agents) under "
+              "the same scheme and input scale (small: unlikely by chance); 'median arrival step': over the seeds "
+              "that arrived only; 'at 480 at the last step': seeds whose last evaluation still meets the arrival "
+              "criterion; 'stopped': seeds that stopped on a non-finite loss, counted as not arrived."]
     return "\n".join(lines) + "\n"
 
 
@@ -288,6 +312,51 @@ def authors_rates_table(runs, authors) -> str:
     return "\n".join(lines) + "\n"
 
 
+def scale_table(runs) -> str:
+    """Each agent at its two input scales (raw states, and bounded dimensions scaled onto [-1, 1]): the arrival
+    rates side by side, a one-sided Fisher exact test that the scaled one arrives more often, and a two-sided one."""
+    lines = ["| scheme | agent | raw | scaled | p (scaled arrives more often) | p (two-sided) |",
+             "|---|---|---|---|---|---|"]
+    for scheme, agent in present(runs):
+        other = at_other_scale(agent)
+        if input_scale(agent) != "raw" or (other, scheme) not in runs:
+            continue
+        raw, scaled = runs[(agent, scheme)], runs[(other, scheme)]
+        k_r, k_s = len(arrivals_by(raw)), len(arrivals_by(scaled))
+        name = agent if agent in BASE_AGENTS else other
+        lines.append(f"| {scheme} | {LABELS[name]} | {rate_cell(k_r, len(raw))} | {rate_cell(k_s, len(scaled))} "
+                     f"| {fisher_one_sided(k_s, len(scaled), k_r, len(raw)):.3f} "
+                     f"| {fisher_two_sided(k_s, len(scaled), k_r, len(raw)):.3f} |")
+    lines += ["", "Arrived seeds / seeds = rate [95% Wilson interval] over each run's budget (runs that stopped on "
+              "a non-finite loss count as not arrived); 'raw': the networks and the hypothesis model saw s in "
+              "[0, 600], 'scaled': s mapped onto [-1, 1] (--scale-bounded-obs), everything else the same."]
+    return "\n".join(lines) + "\n"
+
+
+def per_seed_table(runs, scheme: str) -> str:
+    """Rows seeds, columns agents: each run's arrival step, return and value-curve peak at its last evaluation."""
+    agents = [agent for s, agent in present(runs) if s == scheme]
+    by_run = {(agent, r["seed"]): r for agent in agents for r in runs[(agent, scheme)]}
+    seeds = sorted({seed for _, seed in by_run})
+    lines = ["| seed | " + " | ".join(LABELS[a] for a in agents) + " |", "|---|" + "---|" * len(agents)]
+    for seed in seeds:
+        cells = []
+        for agent in agents:
+            run = by_run.get((agent, seed))
+            if run is None:
+                cells.append("")
+                continue
+            last = int(run["steps"][-1])
+            peak = run["value_peak"].get(last)
+            cells.append(f"{arrival_cell(arrival_step(run['near']), run=run)}; {run['returns'][-1]:.1f}; "
+                         + ("–" if peak is None else f"{peak:.0f}"))
+        lines.append(f"| {seed} | " + " | ".join(cells) + " |")
+    lines += ["", "Each cell: arrival step (as in the arrival table: starred when no longer at 480 at the last "
+              "evaluation); mean evaluation return at the run's last evaluation; state where its value curve peaks "
+              "there ('–': no curve at that step)."]
+    return "\n".join(lines) + "\n"
+
+
 def value_at(run, step: int, key: str) -> float:
     """A run's return ('returns') or near-480 fraction ('near') at one evaluation step."""
     if key == "near":
@@ -296,7 +365,7 @@ def value_at(run, step: int, key: str) -> float:
 
 
 def fixed_step_table(runs, authors=None) -> str:
-    picks = summary_steps(common_steps([r for group in runs.values() for r in group]))
+    picks = summary_steps(common_steps(complete([r for group in runs.values() for r in group])))
     lines = ["| scheme | agent | seeds | " + " | ".join(f"return @ {s}" for s in picks) + " | "
              + " | ".join(f"near 480 @ {s}" for s in picks) + " |",
              "|---|---|---|" + "---|" * (2 * len(picks))]
@@ -307,13 +376,16 @@ def fixed_step_table(runs, authors=None) -> str:
         for suffix, group in sources:
             if (agent, scheme) not in group:
                 continue
-            seeds = group[(agent, scheme)]
+            seeds = complete(group[(agent, scheme)])
+            if not seeds:
+                continue
             cells = [mean_std([value_at(r, step, key) for r in seeds]) for key in ("returns", "near") for step in picks]
             lines.append(f"| {scheme} | {LABELS[agent]}{suffix} | {len(seeds)} | " + " | ".join(cells) + " |")
     lines += ["", "'return': mean evaluation return (10 episodes from U(0, 600)); 'near 480': fraction of "
               f"evaluation states in [{NEAR_BAND[0]:.2f}, {NEAR_BAND[1]:.2f}); both mean ± std over seeds, at the "
               f"evaluation steps nearest to {', '.join(f'{q:g}' for q in SUMMARY_FRACTIONS)} of the last step all "
-              "runs share." + (f" Rows '(authors)': their runs ({SOURCE}) at the same steps." if authors else "")]
+              "runs share; runs that stopped on a non-finite loss are left out (they have no evaluation there)."
+              + (f" Rows '(authors)': their runs ({SOURCE}) at the same steps." if authors else "")]
     return "\n".join(lines) + "\n"
 
 
@@ -372,8 +444,12 @@ def results_markdown(runs, authors=None) -> str:
                 ("Arrival rate over seeds", rates_table(runs))]
     if authors:
         sections.append(("Arrival rate: ours against the authors' runs", authors_rates_table(runs, authors)))
+    if any(input_scale(agent) == "raw" and (at_other_scale(agent), scheme) in runs for scheme, agent in present(runs)):
+        sections.append(("Input scale: the same agent on raw and on scaled states", scale_table(runs)))
     sections += [("Return and time near s = 480 at fixed steps", fixed_step_table(runs, authors)),
                  ("Where the value curve peaks", value_peak_table(runs, authors)),
+                 *[(f"Per seed, {scheme} scheme", per_seed_table(runs, scheme))
+                   for scheme in SCHEMES if any(s == scheme for s, _ in present(runs))],
                  ("Time per run", time_table(runs))]
     return "\n".join(f"## {title}\n\n{table}" for title, table in sections)
 
@@ -434,8 +510,10 @@ def plot_state_distributions(runs, scheme, path: Path, gamma=0.25):
     agents = [a for a in AGENTS if (a, scheme) in runs]
     by_run = {(agent, r["seed"]): r for agent in agents for r in runs[(agent, scheme)]}
     seeds = sorted({seed for _, seed in by_run})
-    fig, axes = plt.subplots(len(seeds), len(agents), figsize=(1.0 + 2.5 * len(agents), 1.8 + 0.9 * len(seeds)),
-                             sharex=True, sharey=True, squeeze=False, layout="constrained")
+    # six agents get narrower panels, not a wider figure than the others
+    width, height = min(FIGURE_WIDTH, 1.5 + 2.5 * len(agents)), 1.4 + 0.9 * len(seeds)
+    fig, axes = plt.subplots(len(seeds), len(agents), figsize=(width, height), sharex=True, sharey=True,
+                             squeeze=False, layout="constrained")
     norm = PowerNorm(gamma, vmin=0, vmax=1)
     for (row, seed), (col, agent) in product(enumerate(seeds), enumerate(agents)):
         ax = axes[row][col]
@@ -451,43 +529,46 @@ def plot_state_distributions(runs, scheme, path: Path, gamma=0.25):
     axes[0][0].xaxis.set_major_formatter(STEP_FORMAT)
     for ax in axes.flat:
         ax.tick_params(labelsize=7)
-    colour_bar = fig.colorbar(mesh, ax=axes, shrink=0.8, aspect=40, pad=0.01, ticks=[0, 0.01, 0.1, 0.5, 1])
+    # at most 4 inches long and at the top: 30 seeds' panels are 28 inches tall
+    colour_bar = fig.colorbar(mesh, ax=axes, shrink=min(1.0, 4.0 / height), anchor=(0.0, 1.0), aspect=20, pad=0.01,
+                              ticks=[0, 0.01, 0.1, 0.5, 1])
     colour_bar.set_label("fraction of states per bin", fontsize=8)
+    colour_bar.ax.tick_params(labelsize=7)
     fig.supxlabel("training step", fontsize=8)
     fig.supylabel("evaluation state s (dotted: 480)", fontsize=8)
-    fig.suptitle(f"{scheme} scheme: evaluation states over training, one panel per run\ncolour: fraction of the "
-                 f"evaluation's states per 10-wide bin (scale ^{gamma}); red dashed: arrival (>= {ARRIVAL_FRACTION:g} "
-                 f"of the states in [{NEAR_BAND[0]:.0f}, {NEAR_BAND[1]:.0f}))", fontsize=8)
+    fig.suptitle(f"Evaluation states over training, {scheme} scheme: one panel per run", fontsize=10)
     save_png(fig, path)
 
 
 def scheme_agent_grid(runs, title):
-    """A figure of rows schemes, columns agents, shared axes, and its [(axes, agent, seeds)] of the groups
-    with finished runs: one agent's spread per panel stays readable at 10 seeds, where three
-    overlapping bands in one panel would not."""
+    """A figure of one panel per scheme and agent, shared axes, and its [(axes, agent, scheme, seeds)] of the
+    groups with finished runs: one agent's spread per panel stays readable at 10 seeds, where three
+    overlapping bands in one panel would not. A scheme takes one row of at most three agents, or more rows
+    for more agents (SAC's beside TD3's), so that the figure keeps its width."""
     schemes = [s for s in SCHEMES if any((a, s) in runs for a in AGENTS)]
     agents = [a for a in AGENTS if any((a, s) in runs for s in SCHEMES)]
-    fig, axes = plt.subplots(len(schemes), len(agents), figsize=(1.0 + 3.0 * len(agents), 0.8 + 2.3 * len(schemes)),
+    rows, cols = panel_grid(len(agents))
+    fig, axes = plt.subplots(len(schemes) * rows, cols, figsize=(FIGURE_WIDTH, 1.2 + 2.3 * len(schemes) * rows),
                              sharex=True, sharey=True, squeeze=False, layout="constrained")
-    fig.suptitle(title, fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    for block, i in product(range(len(schemes)), range(len(agents), rows * cols)):  # a block's spare panels
+        axes[block * rows + i // cols][i % cols].axis("off")
     groups = []
-    for (row, scheme), (col, agent) in product(enumerate(schemes), enumerate(agents)):
-        ax, seeds = axes[row][col], runs.get((agent, scheme), [])
+    for (block, scheme), (i, agent) in product(enumerate(schemes), enumerate(agents)):
+        ax, seeds = axes[block * rows + i // cols][i % cols], runs.get((agent, scheme), [])
         ax.set_title(f"{LABELS[agent]}, {scheme} ({len(seeds)} seeds)", fontsize=8)
         ax.tick_params(labelsize=7)
         if seeds:
-            groups.append((ax, agent, seeds))
+            groups.append((ax, agent, scheme, seeds))
     return fig, groups
 
 
 def plot_value_curves(runs, path: Path, step: int, authors=None):
     """The paper's Figures 3 and 6 at one evaluation step: each group's mean value curve and IQR over the
     seeds that have a curve there, the authors' mean curve at the same step dashed when they have one."""
-    fig, groups = scheme_agent_grid(runs, f"Critic value at step {step} (min-max normalised)\nthick line: mean, thin "
-                                    "lines: each seed, band: 25th-75th percentile over seeds; dotted: true reward"
-                                    + ("; dashed: the authors' runs, mean" if authors else ""))
-    for ax, agent, seeds in groups:
-        scheme = next(key[1] for key, group in runs.items() if group is seeds)
+    fig, groups = scheme_agent_grid(runs, f"Critic value at step {step}, min-max normalised")
+    drawn_theirs = False
+    for ax, agent, scheme, seeds in groups:
         grid = seeds[0]["value_grid"]
         reward = multinorm_reward(grid)
         ax.plot(grid, (reward - reward.min()) / (reward.max() - reward.min()), color="gray", linestyle=":")
@@ -497,29 +578,50 @@ def plot_value_curves(runs, path: Path, step: int, authors=None):
             low, high = np.percentile(curves, [25, 75], axis=0)
             for curve in curves:  # every seed's own curve, thin: where single seeds peak shows through the mean
                 ax.plot(grid, curve, color=COLOURS[agent], linewidth=0.4, alpha=0.3)
-            ax.plot(grid, curves.mean(axis=0), color=COLOURS[agent], label=f"ours ({len(curves)})")
+            ax.plot(grid, curves.mean(axis=0), color=COLOURS[agent])
             ax.fill_between(grid, low, high, color=COLOURS[agent], alpha=0.25, linewidth=0)
         theirs = [r["values"][step] for r in (authors or {}).get((agent, scheme), []) if step in r["values"]]
         if theirs:
             ax.plot(authors[(agent, scheme)][0]["value_grid"], np.mean(theirs, axis=0), color="black",
-                    linestyle="--", linewidth=0.9, label=f"authors ({len(theirs)})")
-        ax.legend(fontsize=6, loc="lower left")
+                    linestyle="--", linewidth=0.9)
+            drawn_theirs = True
+        # the seeds that have a curve at this step, which older runs (a curve at their last step only) may not
+        counts = f"{len(curves)} seeds" + (f", authors {len(theirs)}" if theirs else "")
+        ax.set_title(f"{LABELS[agent]}, {scheme} ({counts})", fontsize=8)
+    # one key for all panels, in grey: each panel draws the same elements in its agent's colour
+    key = [Line2D([], [], color="dimgray", label="mean over seeds"),
+           Line2D([], [], color="dimgray", linewidth=0.4, label="each seed"),
+           Patch(color="dimgray", alpha=0.25, linewidth=0, label="25th-75th percentile"),
+           Line2D([], [], color="gray", linestyle=":", label="true reward, normalised")]
+    if drawn_theirs:
+        key.append(Line2D([], [], color="black", linestyle="--", linewidth=0.9, label="the authors' runs, mean"))
+    fig.legend(handles=key, loc="outside lower center", ncols=len(key), fontsize=8, frameon=False)
     fig.supylabel("normalised value", fontsize=8)
-    fig.supxlabel("state s'\nALH critics are given the h' left at the end of the evaluation's last episode "
-                  "(as the authors did)", fontsize=8)
+    for ax, *_ in groups:  # not fig.supxlabel, which constrained layout puts on top of the legend below
+        if ax.get_subplotspec().is_last_row():
+            ax.set_xlabel("state s'", fontsize=8)
     save_png(fig, path)
+
+
+def symlog_returns(ax) -> None:
+    """A symlog return axis: returns near 0 stay linear, the warm-up's large losses shrink; ticks at plain numbers,
+    which symlog's own ticks (0 and powers of ten) are too few for."""
+    ax.set_yscale("symlog", linthresh=10, linscale=2)
+    low, high = ax.get_ylim()
+    ax.set_yticks([t for t in (-1000, -300, -100, -30, -10, -5, -2, 0, 2, 5, 10) if low <= t <= high])
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _: f"{y:g}"))
 
 
 def plot_authors_curves(runs, authors, path: Path):
     """Mean near-480 fraction and mean return over the authors' 2M steps, theirs dashed, ours solid over our
     budget, one panel per scheme and measure; log-scaled steps so that our 50k-100k stays readable."""
     schemes = [s for s in SCHEMES if any((a, s) in runs for a in AGENTS)]
-    fig, axes = plt.subplots(2, len(schemes), figsize=(1.0 + 4.5 * len(schemes), 6.0), sharex=True, squeeze=False,
+    fig, axes = plt.subplots(2, len(schemes), figsize=(FIGURE_WIDTH, 6.5), sharex=True, squeeze=False,
                              layout="constrained")
     for col, scheme in enumerate(schemes):
         for agent in AGENTS:
             for source, group, style in (("ours", runs, "-"), ("authors", authors, "--")):
-                seeds = group.get((agent, scheme))
+                seeds = complete(group.get((agent, scheme), []))
                 if not seeds:
                     continue
                 steps = [s for s in common_steps(seeds) if s > 0]
@@ -527,39 +629,36 @@ def plot_authors_curves(runs, authors, path: Path):
                 returns = np.nanmean([[value_at(r, s, "returns") for s in steps] for r in seeds], axis=0)
                 label = f"{LABELS[agent]}, {source} ({len(seeds)})"
                 axes[0][col].plot(steps, near, style, color=COLOURS[agent], linewidth=1, label=label)
-                axes[1][col].plot(steps, returns, style, color=COLOURS[agent], linewidth=1, label=label)
+                axes[1][col].plot(steps, returns, style, color=COLOURS[agent], linewidth=1)
         axes[0][col].set_title(f"{scheme} scheme", fontsize=9)
-        axes[0][col].legend(fontsize=6)
     axes[0][0].set_ylabel("fraction of evaluation states near 480", fontsize=8)
     axes[1][0].set_ylabel("mean evaluation return", fontsize=8)
     for ax in axes.flat:
         ax.set_xscale("log")
         ax.xaxis.set_major_formatter(STEP_FORMAT)
         ax.tick_params(labelsize=7)
-    axes[1][0].set_yscale("symlog", linthresh=10, linscale=2)
+    for ax in axes[1]:
+        symlog_returns(ax)
     fig.supxlabel("training step (log scale)", fontsize=8)
-    fig.suptitle(f"Ours (solid) against the authors' published runs (dashed, {SOURCE}): means over seeds",
-                 fontsize=9)
+    shared_legend(fig, loc="outside right upper", title="(n): seeds")
+    fig.suptitle("Ours (solid) and the authors' runs (dashed): means over seeds", fontsize=10)
     save_png(fig, path)
 
 
 def plot_eval_returns(runs, path: Path):
-    fig, groups = scheme_agent_grid(runs, "Evaluation return (10 episodes from U(0, 600))\nline: mean, band: min-max "
-                                    "over seeds; y symlog, linear in [-10, 10]")
-    for ax, agent, seeds in groups:
+    fig, groups = scheme_agent_grid(runs, "Evaluation return: mean and min-max over seeds")
+    for ax, agent, _, seeds in groups:
+        seeds = complete(seeds)  # a run that stopped has no evaluation after its stop
         steps = common_steps(seeds)
         returns = np.stack([r["returns"][np.searchsorted(r["steps"], steps)] for r in seeds])
         ax.plot(steps, returns.mean(axis=0), color=COLOURS[agent])
         ax.fill_between(steps, returns.min(axis=0), returns.max(axis=0), color=COLOURS[agent], alpha=0.25,
                         linewidth=0)
     ax = groups[0][0]
-    ax.set_yscale("symlog", linthresh=10, linscale=2)  # returns near 0 stay linear, the warm-up's large losses shrink
-    low, high = ax.get_ylim()
-    ax.set_yticks([t for t in (-1000, -300, -100, -30, -10, -5, -2, 0, 2, 5, 10) if low <= t <= high])
-    ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _: f"{y:g}"))
+    symlog_returns(ax)  # the panels share their axes
     ax.xaxis.set_major_formatter(STEP_FORMAT)
     fig.supxlabel("training step", fontsize=8)
-    fig.supylabel("mean evaluation return", fontsize=8)
+    fig.supylabel("mean evaluation return (symlog scale)", fontsize=8)
     save_png(fig, path)
 
 
@@ -568,6 +667,8 @@ def main(argv=None):
     parser.add_argument("--results", type=Path, nargs="+", default=[DEFAULT_RESULTS],
                         help="one or more results folders of experiments/case_study.py")
     parser.add_argument("--out", type=Path, default=None, help="default: <first results folder>/figures")
+    parser.add_argument("--agents", nargs="+", choices=list(AGENTS), default=None,
+                        help="report only these agents (default: every agent with finished runs)")
     parser.add_argument("--seeds", type=int, default=None,
                         help="report only seeds 1 to this (default: every finished seed)")
     parser.add_argument("--value-step", type=int, default=None,
@@ -584,7 +685,7 @@ def main(argv=None):
                 raise SystemExit(f"plot_case_study.py: error: {key[0]} under the {key[1]} scheme is in two --results "
                                  f"folders (the second: {folder}); give each agent's runs once")
             runs[key] = [r for r in seeds if opts.seeds is None or r["seed"] <= opts.seeds]
-    runs = {key: seeds for key, seeds in runs.items() if seeds}
+    runs = {key: seeds for key, seeds in runs.items() if seeds and (opts.agents is None or key[0] in opts.agents)}
     if not runs:
         raise SystemExit(f"plot_case_study.py: error: no finished run has a seed from 1 to {opts.seeds}")
     authors = {key: seeds for key, seeds in case_study_runs().items() if key in runs} if opts.authors else {}

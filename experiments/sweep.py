@@ -14,8 +14,10 @@ Online presets (every value can be overridden by its flag):
          5k random warm-up steps; evaluation every 2500 steps over 5 episodes. Time limits are
          handled correctly: the agents bootstrap through truncation (the scripts' default).
   halfcheetah-150k: HalfCheetah-v4 in the paper preset's settings; td3-plain, td3-alh-g, td3-alh-a; 5 seeds;
-         150k steps (where the authors' runs already separate ALH from TD3; about 2.5 h here at two runs at
-         a time).
+         150k steps (where the authors' runs already separate ALH from TD3; about 3.5 h on a 2-core machine at
+         two runs at a time, docs/mujoco.md).
+  hopper-200k: the same on Hopper-v4 to 200k steps (the authors' Hopper runs separate ALH from TD3 at 150k
+         and 200k); about 10 CPU-hours.
   sac-halfcheetah-50k: HalfCheetah-v4; sac-plain and sac-alh-a; 3 seeds; 50k steps with SAC's own 5k random
          warm-up steps; evaluation every 5000 steps over 10 episodes; bootstrapping through truncation (SAC's
          and the scripts' default).
@@ -80,6 +82,9 @@ ONLINE_PRESETS = {
     "halfcheetah-150k": dict(envs=["HalfCheetah-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"], seeds=5,
                              total_timesteps=150_000, learning_starts=25_000, eval_frequency=5_000, eval_episodes=10,
                              truncation_as_terminal=True),
+    "hopper-200k": dict(envs=["Hopper-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"], seeds=5,
+                        total_timesteps=200_000, learning_starts=25_000, eval_frequency=5_000, eval_episodes=10,
+                        truncation_as_terminal=True),
     "sac-halfcheetah-50k": dict(envs=["HalfCheetah-v4"], variants=["sac-plain", "sac-alh-a"], seeds=3,
                                 total_timesteps=50_000, learning_starts=5_000, eval_frequency=5_000, eval_episodes=10,
                                 truncation_as_terminal=False),
@@ -222,16 +227,16 @@ def parse_args(argv=None):
     """Flags over the preset's values; the flags of the other setting (online or offline) are refused."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=list(PRESETS), default="small",
-                        help="see above; paper and halfcheetah-150k run with --truncation-as-terminal (the authors' "
-                             "time limits), small and sac-halfcheetah-50k bootstrap through truncation (the correct "
-                             "default)")
+                        help="see above; paper, halfcheetah-150k and hopper-200k run with --truncation-as-terminal "
+                             "(the authors' time limits), small and sac-halfcheetah-50k bootstrap through truncation "
+                             "(the correct default)")
     parser.add_argument("--envs", nargs="+", help="online: env ids (default: the preset's)")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), help="online: default: the preset's")
     parser.add_argument("--learning-starts", type=int, help="online: random warm-up steps")
     parser.add_argument("--truncation-as-terminal", action=argparse.BooleanOptionalAction, default=None,
                         help="online: treat time-limit truncation as terminal (the authors' setting; default: on "
-                             "for --preset paper and halfcheetah-150k, off, i.e. bootstrap through truncation, for "
-                             "--preset small and sac-halfcheetah-50k)")
+                             "for --preset paper, halfcheetah-150k and hopper-200k, off, i.e. bootstrap through "
+                             "truncation, for --preset small and sac-halfcheetah-50k)")
     parser.add_argument("--datasets", nargs="+", help="offline: dataset ids, e.g. alh-small/hopper/medium-v0")
     parser.add_argument("--methods", nargs="+", choices=list(OFFLINE_METHODS), help="offline: default: the preset's")
     parser.add_argument("--ablations", action=argparse.BooleanOptionalAction, default=None,

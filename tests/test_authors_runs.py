@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from experiments import aggregate, authors_runs, sweep
+from tests.conftest import ROOT
 
 # The paper's Table 1 as printed: task -> (ALH-a, ALH-g, TD3, MBPO, DDPG, PPO), each (mean, std).
 PAPER_TABLE1 = {
@@ -147,15 +148,31 @@ def test_table4_average_row_is_the_papers_and_its_max_row_is_what_the_readme_lis
         [8.95, 93.06, 99.28], abs=HALF_CENT)
 
 
-def test_authors_command_prints_every_table(capsys):
-    aggregate.main(["--authors"])
-    text = capsys.readouterr().out
+def test_authors_command_prints_and_writes_every_table(capsys, tmp_path):
+    page = tmp_path / "page.md"
+    aggregate.main(["--authors", "--out", str(page)])
+    text = page.read_text()
+    assert capsys.readouterr().out == text + "\n"  # the page is what the command prints
     for heading in ("Table 1: TD3 with ALH", "Table 1, DDPG with ALH", "Table 2: ablations of td3 on HalfCheetah-v3",
                     "Table 3: best seed-averaged D4RL-normalised score", "Table 4: ablations of ALH+BC",
                     "Table 4: ablations of ALH,", "Table 4: the authors' files against the printed table"):
         assert f"## {heading}" in text, heading
     assert "| Hopper-v3 | 3431.29 ± 162.91 | 3439.50 ± 145.63 | 3273.77 ± 285.26 |" in text
     assert "| Avg all | 74.63 | 25.81 | 76.80 | 64.12 |" in text
+
+
+def test_the_committed_page_is_what_the_authors_command_writes():
+    page = (ROOT / aggregate.AUTHORS_PAGE).read_text()
+    assert page == aggregate.authors_report(), (
+        f"{aggregate.AUTHORS_PAGE} is stale: python experiments/aggregate.py --authors --out {aggregate.AUTHORS_PAGE}")
+    for cell in ("| HalfCheetah-v3 | 7924.09 ± 636.61 | 8508.09 ± 610.20 |",  # Table 1, the paper's ALH-a and ALH-g
+                 "| Hopper-v3 | 3431.29 ± 162.91 | 3439.50 ± 145.63 |",
+                 "| Avg all | 74.63 | 25.81 | 76.80 | 64.12 |",  # Table 3's Avg All
+                 "| Average | no detach | 30.98% | 30.98% | -5.92% | -5.92% |"):  # Table 4, files and printed
+        assert cell in page, cell
+    # the header says where the data come from and how to regenerate the page
+    assert "(../experiments/reference/authors/README.md)" in page
+    assert f"`python experiments/aggregate.py --authors --out {aggregate.AUTHORS_PAGE}`" in page
 
 
 def seeds(*curves, steps=(0, 50, 100)):

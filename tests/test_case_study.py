@@ -1,4 +1,5 @@
 import json
+import math
 import shutil
 
 import numpy as np
@@ -146,8 +147,10 @@ def test_arrival_counts_exactly_half_and_never_arrives_below_it():
     (5, 10, 0.23659, 0.76341),
     (10, 10, 0.72247, 1.0),
     (1, 1, 0.20655, 1.0),
+    (9, 30, 0.16665, 0.47876),  # the 30-seed grid's ALH-g, [0.17, 0.48] in docs/case_study.md
 ])
 def test_wilson_interval_matches_hand_computed_values(successes, n, low, high):
+    # the interval without continuity correction (scipy's "wilson"; its "wilsoncc" gives [0.081, 0.646] for 3 of 10)
     assert plot_case_study.wilson_interval(successes, n) == pytest.approx((low, high), abs=1e-5)
 
 
@@ -163,6 +166,9 @@ def test_wilson_interval_rejects_impossible_counts():
     ((3, 5, 1, 5), (4 * 15 + 6) / 252),  # A gets 3 or 4: (C(4,3)C(6,2) + C(4,4)C(6,1)) / C(10,5)
     ((0, 10, 0, 10), 1.0),           # no arrivals anywhere: nothing to tell
     ((0, 10, 5, 10), 1.0),           # A arriving at least 0 times is certain
+    # the 30-seed grid (docs/case_study.md: p 0.001 and 0.005): all 9 or 7 arrivals in A's 30 of the 60 seeds
+    ((9, 30, 0, 30), math.comb(30, 9) / math.comb(60, 9)),
+    ((7, 30, 0, 30), math.comb(30, 7) / math.comb(60, 7)),
 ])
 def test_fisher_one_sided_matches_hand_computed_tails(counts, p):
     assert plot_case_study.fisher_one_sided(*counts) == pytest.approx(p, abs=1e-12)
@@ -219,22 +225,26 @@ FAKE_RUNS = {
 }
 
 
-def write_fake_run(results, agent, scheme, seed, near_counts, ret):
-    """A finished run folder as case_study.py leaves it: at each step, 10 evaluation episodes of 1 state each."""
+def write_fake_run(results, agent, scheme, seed, near_counts, ret, stopped=None):
+    """A finished run folder as case_study.py leaves it: at each step, 10 evaluation episodes of 1 state each;
+    ``stopped``: the step at which the run stopped on a non-finite loss (it has the evaluations before it)."""
     folder = results / f"{agent}__{scheme}__seed{seed}"
     folder.mkdir(parents=True)
+    steps = STEPS[: len(near_counts)]
     with open(folder / "eval.csv", "w") as f:
         f.write("step,mean,std," + ",".join(f"return_{i}" for i in range(10)) + "\n")
-        for step in STEPS:
+        for step in steps:
             f.write(f"{step},{ret},0.0," + ",".join([str(ret)] * 10) + "\n")
     episodes = {f"step{step}_episode{i}": state.reshape(1, 1)
-                for step, k in zip(STEPS, near_counts, strict=True) for i, state in enumerate(at_480(k))}
+                for step, k in zip(steps, near_counts, strict=True) for i, state in enumerate(at_480(k))}
     np.savez(folder / "eval_states.npz", **episodes)
     grid = np.linspace(0, 600, 601)
     np.savez(folder / "value_curve.npz", grid=grid, raw=grid * seed, normalised=grid / 600)
     resumed = (agent, scheme, seed) == ("alh-a", "non-bias", 2)  # finished by a resumed invocation: not timed
-    (folder / "done.json").write_text(json.dumps({"agent": agent, "scheme": scheme, "seed": seed,
-                                                  "wall_s": 60.0 * seed, "resumed": resumed}))
+    done = {"agent": agent, "scheme": scheme, "seed": seed, "wall_s": 60.0 * seed, "resumed": resumed}
+    if stopped is not None:
+        done["stopped"] = {"step": stopped, "loss": "qf1_loss", "value": "inf"}
+    (folder / "done.json").write_text(json.dumps(done))
 
 
 @pytest.fixture
@@ -251,7 +261,7 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
     sections = markdown.split("## ")[1:]
     assert [s.splitlines()[0] for s in sections] == [
         "Arrival at s = 480, per seed", "Arrival rate over seeds", "Return and time near s = 480 at fixed steps",
-        "Where the value curve peaks", "Time per run"]
+        "Where the value curve peaks", "Per seed, non-bias scheme", "Per seed, bias scheme", "Time per run"]
     rows = [[line for line in s.splitlines() if line.startswith("|")] for s in sections]
     assert rows[0] == [
         "| scheme | agent | seed 1 | seed 2 |",
@@ -259,7 +269,7 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
         "| non-bias | TD3 | never | never |",
         "| non-bias | ALH-a | 200 | 300 |",
         "| bias | ALH-g | 400 | never |",
-        "| bias | ALH-a | 100 |  |",
+        "| bias | ALH-a | 100* |  |",  # arrived, and left 480 again by its last evaluation
     ]
     assert rows[1][2:] == [  # no bias TD3 in the folder: no p there; non-bias ALH-a 2/2 vs TD3 0/2: C(2,2)/C(4,2)
         "| non-bias | TD3 | 2 | 400 | 0 | 0.00 | [0.00, 0.66] | – | – | 0 |",
@@ -282,7 +292,14 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
         "| bias | ALH-g | ours | 600 [600–600], 0/2 near 480 |",
         "| bias | ALH-a | ours | 600 [600–600], 0/1 near 480 |",
     ]
-    assert rows[4][2:] == [
+    assert rows[4] == [
+        "| seed | TD3 | ALH-a |",
+        "|---|---|---|",
+        "| 1 | never; -4.0; 600 | 200; -1.0; 600 |",
+        "| 2 | never; -2.0; 600 | 300; -2.0; 600 |",
+    ]
+    assert rows[5][2:] == ["| 1 | 400; -3.0; 600 | 100*; -6.0; 600 |", "| 2 | never; -5.0; 600 |  |"]
+    assert rows[6][2:] == [
         "| non-bias | TD3 | 2 | 0 | 90 | 60–120 | 3.0 |",
         "| non-bias | ALH-a | 2 | 1 | 60 | 60–60 | 1.0 |",
         "| bias | ALH-g | 2 | 0 | 90 | 60–120 | 3.0 |",
@@ -290,7 +307,8 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
     ]
     for section in sections:  # every table is followed by its legend
         assert section.rstrip().splitlines()[-1].startswith(
-            ("Arrival step of each run", "'arrived'", "'return'", "State s where", "Wall time of each run"))
+            ("Arrival step of each run", "'arrived'", "'return'", "State s where", "Each cell",
+             "Wall time of each run"))
 
 
 def fake_authors_run(seed, near_counts, ret, peak):
@@ -381,3 +399,38 @@ def test_record_value_curve_loads_the_critics_of_the_script_that_made_the_run(tm
     with np.load(folder / "value_curve.npz") as v, np.load(folder / "value_curves.npz") as every:
         assert every["steps"].tolist() == [100, 200]
         np.testing.assert_allclose(every["raw"][-1], v["raw"], rtol=1e-6)  # SAC's soft Q networks, 16 wide
+
+
+def test_input_scale_table_and_runs_stopped_on_a_non_finite_loss(tmp_path):
+    results = tmp_path / "results"
+    for agent, seed, near_counts, stopped in [("td3", 1, [0, 0, 0, 0], None), ("td3", 2, [0, 1, 0, 0], None),
+                                              ("td3-scaled", 1, [0, 6, 6, 6], None), ("td3-scaled", 2, [0] * 4, None),
+                                              ("alh-g-scaled", 1, [6, 6, 6, 6], None),
+                                              ("sac", 1, [0, 5, 5, 5], None), ("sac-raw", 1, [0, 6], 250)]:
+        write_fake_run(results, agent, "non-bias", seed, near_counts, -1.0, stopped=stopped)
+    runs = plot_case_study.load_results(results)
+    assert [r["stopped"] for r in runs[("sac-raw", "non-bias")]] == [250]
+    markdown = plot_case_study.results_markdown(runs)
+    sections = {s.splitlines()[0]: [line for line in s.splitlines() if line.startswith("|")]
+                for s in markdown.split("## ")[1:]}
+    # the stopped run arrived at 200 before its stop, and counts as not arrived
+    assert sections["Arrival at s = 480, per seed"][2:] == [
+        "| non-bias | TD3 | never | never |", "| non-bias | TD3 scaled | 200 | never |",
+        "| non-bias | ALH-g scaled | 100 |  |", "| non-bias | SAC | 200 |  |",
+        "| non-bias | SAC raw | stopped at 250 |  |"]
+    # ALH-g scaled is compared with TD3 scaled (1/1 against 1/2: p = 2/3), not with TD3 on raw states
+    assert sections["Arrival rate over seeds"][2:] == [
+        "| non-bias | TD3 | 2 | 400 | 0 | 0.00 | [0.00, 0.66] | – | – | 0 |",
+        "| non-bias | TD3 scaled | 2 | 400 | 1 | 0.50 | [0.09, 0.91] | – | 200 | 1 |",
+        "| non-bias | ALH-g scaled | 1 | 400 | 1 | 1.00 | [0.21, 1.00] | 0.667 | 100 | 1 |",
+        "| non-bias | SAC | 1 | 400 | 1 | 1.00 | [0.21, 1.00] | – | 200 | 1 |",
+        "| non-bias | SAC raw | 1 (1 stopped) | 200 | 0 | 0.00 | [0.00, 0.79] | – | – | 0 |"]
+    # scaled 1/2 against raw 0/2: the one arrival lands in the scaled group with probability 1/2
+    assert sections["Input scale: the same agent on raw and on scaled states"][2:] == [
+        "| non-bias | TD3 | 0/2 = 0.00 [0.00, 0.66] | 1/2 = 0.50 [0.09, 0.91] | 0.500 | 1.000 |",
+        "| non-bias | SAC | 0/1 = 0.00 [0.00, 0.79] | 1/1 = 1.00 [0.21, 1.00] | 0.500 | 1.000 |"]
+    # the fixed-step table has no row for a group whose only run stopped, and keeps the budget of the others
+    fixed = sections["Return and time near s = 480 at fixed steps"]
+    assert fixed[0].startswith("| scheme | agent | seeds | return @ 200 | return @ 300 | return @ 400 |")
+    assert not any("SAC raw" in row for row in fixed)
+    assert sections["Per seed, non-bias scheme"][2].endswith("| stopped at 250; -1.0; 600 |")  # seed 1

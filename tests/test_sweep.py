@@ -218,3 +218,25 @@ def test_a_run_whose_results_cannot_be_recorded_fails_at_once_and_is_not_marked_
     assert "finishing the run failed: KeyError" in (folder / "log.txt").read_text()
     assert common.run_all([(folder, ["-c", "pass"], {"x": 1})], 1, finish=finish) == [folder]
     assert "FAILED (its results could not be recorded" in capsys.readouterr().out
+
+
+def test_a_run_that_stops_on_a_non_finite_loss_is_a_result_not_a_failure(tmp_path, capsys):
+    from experiments import common
+
+    folder = tmp_path / "MultiNormEnv-v0__sac-raw__seed2"
+    # a script that writes stopped.json into its run folder, as run_files.check_finite does, then exits 1
+    stop = ("import json, os, sys; run = os.path.join(sys.argv[-1], 'X'); os.makedirs(run); "
+            "open(os.path.join(run, 'eval.csv'), 'w').write('step,mean\\n5000,1.0\\n'); "
+            "json.dump({'step': 45599, 'loss': 'qf1_loss', 'value': 'inf'}, "
+            "open(os.path.join(run, 'stopped.json'), 'w')); sys.exit(1)")
+    finished = []
+    assert common.run_one(folder, ["-c", stop], {"x": 1}, finish=finished.append) == (folder, 0)
+    assert finished == [folder] and common.is_done(folder, {"x": 1})
+    done = json.loads((folder / "done.json").read_text())
+    assert done["stopped"] == {"step": 45599, "loss": "qf1_loss", "value": "inf"}
+    common.report(folder, 0, 1, 1)
+    assert "done (stopped at step 45599: qf1_loss became inf)" in capsys.readouterr().out
+    # a run that fails without a stop record is still a failure, and is not marked done
+    failing = tmp_path / "MultiNormEnv-v0__sac-raw__seed3"
+    assert common.run_one(failing, ["-c", "import sys; sys.exit(1)"], {"x": 1}) == (failing, 1)
+    assert not common.is_done(failing, {"x": 1})

@@ -1,0 +1,115 @@
+"""Every kind of figure that experiments/aggregate.py and experiments/plot_case_study.py draw, from small hand-made
+results folders: each text (titles, suptitle, axis and tick labels, legend entries) lies inside the canvas and
+overlaps no other text, at a size readable at the figure's about 900 pixels of width, and every legend lies outside
+every panel, where it hides no curve."""
+
+from itertools import combinations
+from unittest import mock
+
+import pytest
+from matplotlib.text import Text
+
+from experiments import aggregate, plot_case_study
+from tests.test_case_study import FAKE_RUNS, write_fake_run
+from tests.test_offline_sweep import ABLATED, CURVES, write_curves
+from tests.test_offline_sweep import write_run as write_offline_run
+from tests.test_sweep import write_run
+
+MIN_TEXT_PIXELS = 9.5  # 7 points at 100 dpi: the smallest text that stays legible at the figure's own width
+MAX_WIDTH_PIXELS = 1000
+KEYED = ("curves_", "ablations_", "offline_", "value_curves", "authors_curves")  # the figures with a legend
+
+
+@pytest.fixture
+def figures(monkeypatch):
+    """{file name: figure} of every figure the plotting code saves, kept open instead of written."""
+    drawn = {}
+    monkeypatch.setattr(aggregate, "save_figure", lambda fig, path: drawn.setdefault(path.name, (fig, aggregate.DPI)))
+    monkeypatch.setattr(plot_case_study, "save_png",
+                        lambda fig, path: drawn.setdefault(path.name, (fig, plot_case_study.DPI)))
+    return drawn
+
+
+def drawn_texts(fig, dpi: int) -> list[Text]:
+    """The texts that drawing the figure at ``dpi`` renders (not, say, the labels of ticks outside the view)."""
+    fig.set_dpi(dpi)
+    texts = []
+    draw = Text.draw
+
+    def record(text, renderer):
+        draw(text, renderer)
+        if text.get_visible() and text.get_text():
+            texts.append(text)
+
+    with mock.patch.object(Text, "draw", record):
+        fig.canvas.draw()
+    return texts
+
+
+def overlap(a, b) -> bool:
+    """Whether two window extents share more than a pixel in both directions."""
+    return min(a.x1, b.x1) - max(a.x0, b.x0) > 1 and min(a.y1, b.y1) - max(a.y0, b.y0) > 1
+
+
+def assert_readable(name: str, fig, dpi: int) -> None:
+    texts = drawn_texts(fig, dpi)
+    renderer = fig.canvas.get_renderer()
+    canvas = fig.bbox
+    assert canvas.width <= MAX_WIDTH_PIXELS, name
+    boxes = [(text.get_text(), text.get_window_extent(renderer)) for text in texts]
+    for text, (label, box) in zip(texts, boxes, strict=True):
+        inside = canvas.x0 - 0.5 <= box.x0 and box.x1 <= canvas.x1 + 0.5 and canvas.y0 - 0.5 <= box.y0 \
+            and box.y1 <= canvas.y1 + 0.5
+        assert inside, f"{name}: {label!r} is cut off ({box} outside {canvas})"
+        assert text.get_fontsize() * dpi / 72 >= MIN_TEXT_PIXELS, f"{name}: {label!r} is too small"
+    for (a, box_a), (b, box_b) in combinations(boxes, 2):
+        assert not overlap(box_a, box_b), f"{name}: {a!r} and {b!r} overlap"
+    legends = fig.legends + [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    assert bool(legends) == name.startswith(KEYED), name
+    for legend in legends:
+        for ax in fig.axes:
+            if ax.axison:
+                assert not overlap(legend.get_window_extent(renderer), ax.bbox), f"{name}: a legend covers a panel"
+
+
+MUJOCO_VARIANTS = {"td3-plain": [0, 10, 20], "td3-alh-g": [5, 30, 40], "td3-alh-a": [5, 20, 50],
+                   "td3-alh-g-no-detach": [0, 5, 10]}
+
+
+@pytest.mark.parametrize("envs", [["HalfCheetah-v4"], ["HalfCheetah-v4", "Hopper-v4", "Walker2d-v4", "Ant-v4"]])
+def test_sweep_figures_fit_their_canvas_with_the_legend_outside_the_panels(envs, tmp_path, figures):
+    # steps the authors evaluated too, so that their curves are drawn beside ours
+    for env in envs:
+        for variant, returns in MUJOCO_VARIANTS.items():
+            for seed in (1, 2):
+                write_run(tmp_path / "results", env, variant, seed, [r + seed for r in returns],
+                          steps=(5000, 10000, 15000))
+    aggregate.main(["--results", str(tmp_path / "results"), "--out", str(tmp_path / "out")])
+    assert set(figures) == {"curves_td3.png", *(f"ablations_td3_{env}.png" for env in envs)}
+    for name, (fig, dpi) in figures.items():
+        assert_readable(name, fig, dpi)
+
+
+def test_offline_figures_fit_their_canvas_with_the_legend_outside_the_panels(tmp_path, figures):
+    results = write_curves(tmp_path / "results", {**CURVES, **ABLATED})
+    for seed in (1, 2):  # the longest dataset id of the paper's grid, for its panel titles
+        write_offline_run(results, "alh-small/halfcheetah/medium-replay-v0", "alh-bc", seed, [10, 20, 30 + seed])
+    aggregate.main(["--results", str(results), "--out", str(tmp_path / "out")])
+    assert set(figures) == {"offline_curves.png", "offline_ablations.png", "offline_curves_authors.png"}
+    for name, (fig, dpi) in figures.items():
+        assert_readable(name, fig, dpi)
+
+
+SAC_RUNS = {("sac", "non-bias", 1): ([0, 4, 8, 9], -1.0), ("sac-alh-g", "non-bias", 1): ([0, 5, 9, 9], -0.5),
+            ("sac-alh-a", "non-bias", 1): ([1, 6, 9, 9], -0.5)}
+
+
+@pytest.mark.parametrize("extra", [{}, SAC_RUNS], ids=["td3", "sac-beside-td3"])
+def test_case_study_figures_fit_their_canvas_with_the_legend_outside_the_panels(extra, tmp_path, figures):
+    for (agent, scheme, seed), (near_counts, ret) in {**FAKE_RUNS, **extra}.items():
+        write_fake_run(tmp_path / "results", agent, scheme, seed, near_counts, ret)
+    plot_case_study.main(["--results", str(tmp_path / "results"), "--out", str(tmp_path / "out")])
+    assert set(figures) == {"state_distribution_non-bias.png", "state_distribution_bias.png", "value_curves.png",
+                            "eval_returns.png", "authors_curves.png"}
+    for name, (fig, dpi) in figures.items():
+        assert_readable(name, fig, dpi)
