@@ -264,19 +264,18 @@ def saved_args(args_class, ckpt: dict, **overrides):
     return args_class(**{**{k: v for k, v in ckpt["args"].items() if k in names}, **overrides})
 
 
-def load_weights(path: str, script: str, ckpt: dict, modules: dict[str, torch.nn.Module | None]) -> None:
-    """``module.load_state_dict(ckpt[key])`` for each key and module (None: skipped) of a file written by
-    ``script``: one whose tensors do not fit this script's networks (a file from another version of it) is one
-    sentence, not a traceback."""
+def load_weights(path: str, script: str, ckpt: dict, modules: dict) -> None:
+    """``module.load_state_dict(ckpt[key])`` for each key and module (or optimizer; None: skipped) of a file
+    written by ``script``. The modules are built from the file's own flags, so one whose tensors do not fit comes
+    from another version of the script: one sentence, not a traceback."""
     for key, module in modules.items():
         if module is None:
             continue
         try:
             module.load_state_dict(ckpt[key])
-        except (RuntimeError, KeyError, TypeError) as e:
-            detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-            raise ConfigError(f"{path!r} does not fit the networks of this {script}.py ({key}: {detail}); it was "
-                              "written by another version of the script: evaluate it with that version.") from None
+        except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as e:
+            raise ConfigError(f"{path!r} does not fit the networks of this {script}.py ({key}: {type(e).__name__}); "
+                              "it was written by another version of the script: use that version.") from None
 
 
 def rng_state(device: torch.device) -> dict:

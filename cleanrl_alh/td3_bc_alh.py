@@ -28,8 +28,9 @@ from cleanrl_alh.run_files import (
     check_finite,
     check_ranges,
     check_same_flags,
-    flag,
+    given_flags,
     load_checkpoint,
+    load_weights,
     non_negative,
     open_writer,
     positive,
@@ -189,27 +190,20 @@ MADE_KINDS = ("random", "medium", "medium-replay", "expert", "medium-expert")
 
 def check_args(args: Args) -> None:
     check_ranges(args, NUMERIC_RULES)
-    defaults = Args()
-    changed = [name for name in HYPOTHESIS_FIELDS if getattr(args, name) != getattr(defaults, name)]
+    changed = given_flags(args, HYPOTHESIS_FIELDS)
     if args.bc_only and not args.bc:
         raise ConfigError("--bc-only and --no-bc contradict each other: BC is the behaviour cloning term alone.")
     if args.bc_only and changed:
-        raise ConfigError(f"--bc-only trains no critic and no hypothesis, so {as_typed(changed, defaults)} "
-                          f"cannot apply; drop {'them' if len(changed) > 1 else 'it'}.")
-    if not args.hypothesis and (ablations := [name for name in ABLATION_FIELDS if name in changed]):
-        raise ConfigError(f"{as_typed(ablations, defaults)} needs hypotheses; drop it or --no-hypothesis.")
+        raise ConfigError(f"--bc-only trains no critic and no hypothesis, so {', '.join(changed)} cannot apply; "
+                          f"drop {'them' if len(changed) > 1 else 'it'}.")
+    if not args.hypothesis and (ablations := given_flags(args, ABLATION_FIELDS)):
+        raise ConfigError(f"{', '.join(ablations)} needs hypotheses; drop it or --no-hypothesis.")
     if uses_hypothesis(args):
         b_mini = mini_batch_size(args)
         if not 1 <= b_mini <= args.batch_size:
             raise ConfigError(f"--mini-batch-size must be in [1, --batch-size = {args.batch_size}], got {b_mini}.")
         if args.batch_size < 3:
             raise ConfigError("--batch-size must be at least 3 with hypotheses (the weak model splits the batch).")
-
-
-def as_typed(names, defaults):
-    """The flags as a user turns them from their defaults: --no-detach, --authors-rollout, --sigma."""
-    on_by_default = [name for name in names if getattr(defaults, name) is True]
-    return ", ".join(flag(f"no_{name}") if name in on_by_default else flag(name) for name in names)
 
 
 def uses_hypothesis(args: Args) -> bool:
@@ -417,17 +411,6 @@ def evaluate(actor, model, env_spec, obs_mean, obs_std, args, device, eval_seed)
     return returns
 
 
-def load_states(modules, ckpt, path):
-    """module.load_state_dict(ckpt[key]) for each key and module, as one clear error when they do not fit: the
-    networks are built from the file's own flags, so a file that does not fit comes from another version."""
-    for key, module in modules.items():
-        try:
-            module.load_state_dict(ckpt[key])
-        except (RuntimeError, KeyError, ValueError, TypeError, AttributeError) as e:
-            raise ConfigError(f"{path!r} does not fit the networks of this td3_bc_alh.py ({key}: {type(e).__name__}); "
-                              "it was written by another version of the script: use that version.") from None
-
-
 def main(args: Args):
     check_args(args)
     resume = None
@@ -501,8 +484,7 @@ def main(args: Args):
     eval_rows = []
 
     if resume is not None:
-        load_states({**networks, **optimizers, **({"hypothesis_model": model} if model is not None else {})},
-                    resume, args.resume)
+        load_weights(args.resume, "td3_bc_alh", resume, {**networks, **optimizers, "hypothesis_model": model})
         eval_rows = resume["eval_rows"]
         set_rng_state(resume["rng"], device)
 
@@ -658,12 +640,10 @@ def model_file_env(path, ckpt, obs_dim):
 def evaluate_checkpoint(args: Args):
     """Load a saved model and report mean and std return (and normalised score) over --eval-episodes, with the
     model's state statistics, in the evaluation env the model file keeps (the dataset is not opened)."""
-    defaults = Args()
-    ignored = [f.name for f in fields(Args)
-               if f.name not in EVAL_FIELDS and getattr(args, f.name) != getattr(defaults, f.name)]
+    ignored = given_flags(args, [f.name for f in fields(Args) if f.name not in EVAL_FIELDS])
     if ignored:
-        raise ConfigError(f"--evaluate-checkpoint takes the model's flags from its file, so "
-                          f"{as_typed(ignored, defaults)} cannot apply; drop {'them' if len(ignored) > 1 else 'it'}.")
+        raise ConfigError(f"--evaluate-checkpoint takes the model's flags from its file, so {', '.join(ignored)} "
+                          f"cannot apply; drop {'them' if len(ignored) > 1 else 'it'}.")
     check_args(args)
     ckpt = load_checkpoint(args.evaluate_checkpoint, "td3_bc_alh",
                            required=("args", "actor", "obs_mean", "obs_std", "dataset_id"))
@@ -685,8 +665,7 @@ def evaluate_checkpoint(args: Args):
     # the actor's action bounds are buffers, so the trained ones come back with its weights
     actor = build_agent(saved, obs_dim, action_space, device)[0]
     model = build_model(saved, obs_dim, action_space.shape[0], device)
-    load_states({"actor": actor, **({"hypothesis_model": model} if model is not None else {})}, ckpt,
-                args.evaluate_checkpoint)
+    load_weights(args.evaluate_checkpoint, "td3_bc_alh", ckpt, {"actor": actor, "hypothesis_model": model})
     returns = evaluate(actor, model, env_spec, obs_mean, obs_std, saved, device, args.seed + 200_000)
     mode = "no hypothesis" if model is None else ("adaptive h'" if saved.adaptation else "fixed h_0")
     line = (f"{args.evaluate_checkpoint}: {ckpt['dataset_id']}, {len(returns)} episodes, {mode}: "
