@@ -18,12 +18,12 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-import tyro
 from gymnasium.envs.registration import EnvSpec
 from tqdm import tqdm
 
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
 from cleanrl_alh.run_files import (
+    NUMPY_SEED,
     ConfigError,
     check_finite,
     check_ranges,
@@ -33,6 +33,7 @@ from cleanrl_alh.run_files import (
     load_weights,
     non_negative,
     open_writer,
+    parse_command_line,
     positive,
     rng_state,
     save_atomically,
@@ -48,9 +49,10 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """if toggled, `torch.backends.cudnn.deterministic=False`"""
+    """make cuDNN pick deterministic kernels (`torch.backends.cudnn.deterministic`); --no-torch-deterministic lets
+    it pick faster ones that may differ from run to run on a GPU (the CPU is deterministic either way)"""
     cuda: bool = True
-    """if toggled, cuda will be enabled by default"""
+    """train on the GPU when one is available; --no-cuda: on the CPU"""
     track: bool = False
     """if toggled, this experiment will be tracked with Weights and Biases"""
     wandb_project_name: str = "cleanRL"
@@ -131,7 +133,9 @@ class Args:
     checkpoint_frequency: int = 0
     """write a checkpoint to resume from every this many steps (0: never)"""
     resume: str | None = None
-    """continue training from this checkpoint (the other algorithm flags must match it)"""
+    """continue training from this checkpoint, in the folder that holds it and with the checkpoint's flags; a flag
+    given beside it may change run control and outputs (--total-timesteps, --eval-episodes, --save-model, ...),
+    and an algorithm flag that differs from the checkpoint's is refused"""
     evaluate_checkpoint: str | None = None
     """only evaluate this saved model (--save-model) for --eval-episodes episodes, then exit (needs no dataset)"""
     runs_dir: str = "runs"
@@ -142,9 +146,11 @@ class Args:
     """show a progress bar with steps, SPS and the latest evaluation return"""
 
 
-# Flags that may differ between a checkpoint and the run that resumes it.
+# Flags that may differ between a checkpoint and the run that resumes it: run control, and outputs that change
+# no number of the run (evaluation draws no random numbers).
 RUN_CONTROL_FIELDS = {"total_timesteps", "resume", "checkpoint_frequency", "track", "wandb_project_name",
-                      "wandb_entity", "progress", "evaluate_checkpoint", "torch_threads", "cuda"}
+                      "wandb_entity", "progress", "evaluate_checkpoint", "torch_threads", "cuda", "runs_dir",
+                      "exp_name", "save_model", "eval_episodes", "log_frequency"}
 # The flags --evaluate-checkpoint reads; the model file holds all the others.
 EVAL_FIELDS = {"evaluate_checkpoint", "eval_episodes", "adaptation", "seed", "cuda", "torch_threads", "progress"}
 # Flags that only mean something with hypotheses.
@@ -154,7 +160,7 @@ HYPOTHESIS_FIELDS = ABLATION_FIELDS + ["hypothesis_dim", "hypothesis_hidden_dim"
                                        "hypothesis_noise_scale", "hypothesis_distance"]
 # Every numeric flag and what it must be, checked before anything is built (a test walks them all).
 NUMERIC_RULES = {
-    "seed": (non_negative, "a non-negative integer (numpy seeds must be)"),
+    "seed": NUMPY_SEED,
     "total_timesteps": (positive, "positive"),
     "learning_rate": (positive, "positive"),
     "gamma": (lambda x: 0 <= x <= 1, "in [0, 1]"),
@@ -418,10 +424,14 @@ def main(args: Args):
         resume = load_checkpoint(args.resume, "td3_bc_alh", trusted=True,
                                  required=("args", "actor", "step", "rng", "run_name", "obs_mean", "eval_rows"))
         check_same_flags(args, resume["args"], RUN_CONTROL_FIELDS)
-        run_name = resume["run_name"]
+        if args.total_timesteps < resume["step"]:
+            raise ConfigError(f"--total-timesteps ({args.total_timesteps}) must be at least the checkpoint's step "
+                              f"({resume['step']}): a run cannot go back.")
+        # the run goes on in the folder that holds its checkpoint, wherever that folder was moved
+        run_name, run_dir = resume["run_name"], os.path.dirname(os.path.abspath(args.resume))
     else:
         run_name = f"{args.dataset_id.replace('/', '_')}__{args.exp_name}__{args.seed}__{int(time.time())}"
-    run_dir = os.path.join(args.runs_dir, run_name)
+        run_dir = os.path.join(args.runs_dir, run_name)
 
     dataset, env_spec = load_dataset(args.dataset_id)
     arrays = flatten_episodes(dataset)
@@ -679,8 +689,8 @@ def evaluate_checkpoint(args: Args):
 
 
 if __name__ == "__main__":
-    cli_args = tyro.cli(Args)
     try:
+        cli_args = parse_command_line(Args, "td3_bc_alh")  # --resume PATH alone: the checkpoint's flags
         if cli_args.evaluate_checkpoint:
             evaluate_checkpoint(cli_args)
         else:

@@ -241,6 +241,23 @@ def test_resume_gives_identical_evaluations(bc, tmp_path):
     assert len(scalars(half)["eval/normalized_score"]) == 2  # purge_step: each step once in TensorBoard
 
 
+def test_resume_alone_continues_with_the_checkpoints_flags_in_the_folder_it_was_moved_to(bc, tmp_path):
+    bc.main(parse(bc, tmp_path / "full", *SMALL_HYPOTHESIS, "--checkpoint-frequency", "20"))
+    bc.main(parse(bc, tmp_path / "half", *SMALL_HYPOTHESIS, "--checkpoint-frequency", "20", "--total-timesteps", "20"))
+    moved = tmp_path / "moved" / run_dir_of(tmp_path / "half").name
+    moved.parent.mkdir()
+    run_dir_of(tmp_path / "half").rename(moved)
+    # the flags of the first part, a longer budget beside --resume: the run's own 20 steps would be done already
+    args = bc.parse_command_line(bc.Args, "td3_bc_alh", ["--resume", str(moved / "checkpoint.pt"),
+                                                         "--total-timesteps", str(parse(bc, tmp_path).total_timesteps)])
+    assert args.hypothesis_hidden_dim == parse(bc, tmp_path, *SMALL_HYPOTHESIS).hypothesis_hidden_dim
+    bc.main(args)
+    assert read_eval_csv(moved) == read_eval_csv(run_dir_of(tmp_path / "full"))
+    with pytest.raises(bc.ConfigError, match="must be at least the checkpoint's step"):
+        bc.main(bc.parse_command_line(bc.Args, "td3_bc_alh", ["--resume", str(moved / "checkpoint.pt"),
+                                                              "--total-timesteps", "10"]))
+
+
 def test_resume_refuses_other_algorithm_flags(bc, tmp_path):
     bc.main(parse(bc, tmp_path, "--no-hypothesis", "--total-timesteps", "20", "--checkpoint-frequency", "20"))
     ckpt = str(run_dir_of(tmp_path) / "checkpoint.pt")

@@ -1,0 +1,75 @@
+"""The pages (README.md and docs/*.md) against the repository: the README's test counts against what pytest
+collects, every relative link against the files (and headings) it points to, and no page speaks of how or when it
+was written."""
+
+import re
+import subprocess
+import sys
+
+from tests.conftest import ROOT
+
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+FENCE = re.compile(r"^```.*?^```", re.S | re.M)
+CODE_SPAN = re.compile(r"`[^`\n]*`")
+LINK = re.compile(r"!?\[[^\]]*\]\(([^()\s]+)\)")
+
+
+def prose(text: str) -> str:
+    """A page without its code blocks and code spans, where a ``[x](y)`` is not a link."""
+    return CODE_SPAN.sub("", FENCE.sub("", text))
+
+
+def slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped (but - and _), spaces as -."""
+    return re.sub(r"[^\w\- ]", "", CODE_SPAN.sub(lambda m: m.group(0)[1:-1], heading).strip().lower()).replace(" ", "-")
+
+
+def anchors(page) -> set[str]:
+    out, seen = set(), {}
+    for line in FENCE.sub("", page.read_text()).splitlines():
+        if match := re.match(r"#{1,6}\s+(.*?)\s*#*\s*$", line):
+            base = slug(match.group(1))
+            n = seen.get(base, 0)
+            seen[base] = n + 1
+            out.add(base if n == 0 else f"{base}-{n}")
+    return out
+
+
+def test_readme_states_the_test_counts_that_pytest_collects():
+    sentence = re.search(r"runs all (\d+) tests \((\d+) of\s+them, marked `cuda`", (ROOT / "README.md").read_text())
+    assert sentence, "the README's Tests section no longer says 'runs all N tests (M of them, marked `cuda`'"
+    stated_total, stated_cuda = int(sentence.group(1)), int(sentence.group(2))
+    result = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-m", "cuda", "-p",
+                             "no:cacheprovider"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    counts = re.search(r"(\d+)/(\d+) tests? collected", result.stdout)
+    assert counts, result.stdout[-2000:] + result.stderr[-2000:]
+    cuda, total = int(counts.group(1)), int(counts.group(2))
+    assert (stated_total, stated_cuda) == (total, cuda), (
+        f"README says {stated_total} tests, {stated_cuda} marked cuda; pytest collects {total}, {cuda} marked cuda")
+
+
+def test_every_relative_link_points_to_a_file_and_heading_that_exist():
+    broken = []
+    for page in PAGES:
+        for target in LINK.findall(prose(page.read_text())):
+            if re.match(r"[a-z]+:", target):  # http:, https:, mailto:
+                continue
+            path, _, anchor = target.partition("#")
+            file = page if not path else (page.parent / path).resolve()
+            if not file.exists():
+                broken.append(f"{page.relative_to(ROOT)}: {target} (no such file)")
+            elif anchor and file.suffix == ".md" and anchor not in anchors(file):
+                broken.append(f"{page.relative_to(ROOT)}: {target} (no such heading)")
+            elif file.exists() and ROOT not in file.parents and file != ROOT:
+                broken.append(f"{page.relative_to(ROOT)}: {target} (outside the repository)")
+    assert not broken, "\n".join(broken)
+
+
+def test_no_page_speaks_of_how_or_when_it_was_written():
+    words = re.compile(r"this\s+session|SPEC\.md|\bissue\s+#?\d+", re.I)  # also across a line break
+    found = []
+    for page in PAGES:
+        text = page.read_text()
+        for match in words.finditer(text):
+            found.append(f"{page.relative_to(ROOT)}:{text.count(chr(10), 0, match.start()) + 1}: {match.group(0)!r}")
+    assert not found, "\n".join(found)
