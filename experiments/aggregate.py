@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import re
 import sys
@@ -105,6 +106,18 @@ def load(results: Path, column: str | None = None) -> dict[str, dict[str, dict[i
         values = np.array([float(r[column]) for r in rows])
         runs[match["env"]][match["variant"]][int(match["seed"])] = (steps, values)
     return runs
+
+
+def run_times(results: Path) -> dict[tuple[str, str, int], str]:
+    """(env, variant, seed): the wall seconds of each finished run's done.json, marked where the invocation that
+    finished it resumed a checkpoint (its time then covers only that last part)."""
+    times = {}
+    for folder, match in finished_runs(results):
+        done = json.loads((folder / "done.json").read_text())
+        wall = done.get("wall_s")
+        cell = "–" if wall is None else f"{wall:.0f}" + (" (resumed: last part only)" if done.get("resumed") else "")
+        times[(match["env"], match["variant"], int(match["seed"]))] = cell
+    return times
 
 
 def is_offline(runs, column: str) -> bool:
@@ -370,10 +383,29 @@ def table2_lines(runs, env: str, agent: str) -> list[str]:
     return lines
 
 
-def report(runs, out: Path, authors: dict | None = None, steps: list[int] | None = None) -> str:
+def per_seed_lines(runs, times: dict, steps: list[int] | None = None) -> list[str]:
+    """Every run's evaluation return at ``steps`` (default: those nearest to 1/3, 2/3 and all of the budget) and
+    its wall time: what the means and intervals above are made of."""
+    lines = ["", "## Per seed", ""]
+    for env, per in runs.items():
+        at = steps or comparison_steps(per, {})
+        lines += [f"| task | variant | seed | {' | '.join(f'@ {s}' for s in at)} | wall (s) |",
+                  "|---|---|---|" + "---|" * (len(at) + 1)]
+        for variant in sorted(per):
+            for seed, (s, v) in sorted(per[variant].items()):
+                cells = [f"{v[s == step][0]:.1f}" if step in s else "–" for step in at]
+                wall = times.get((env, variant, seed), "–")
+                lines.append(f"| {env} | {variant} | {seed} | {' | '.join(cells)} | {wall} |")
+        lines.append("")
+    return lines + ["Each run's mean evaluation return (eval.csv's `mean`, over its evaluation episodes) at those "
+                    "steps, and the wall time of its done.json."]
+
+
+def report(runs, out: Path, authors: dict | None = None, steps: list[int] | None = None,
+           times: dict | None = None) -> str:
     """Tables 1 and 2, the final-score statistics and the curves of an online grid; ``authors`` (their runs,
     authors_runs.mujoco_runs()) adds their numbers at ``steps`` (default: 1/3, 2/3 and all of our budget) and
-    their curves beside ours."""
+    their curves beside ours; ``times`` (run_times) adds the per-seed table."""
     variants = sorted({v for per in runs.values() for v in per})
     lines = table1_lines(runs, variants, "Table 1: best seed-averaged evaluation return")
     scores = final_scores(runs)
@@ -395,6 +427,8 @@ def report(runs, out: Path, authors: dict | None = None, steps: list[int] | None
                         authors=authors)
     if authors:
         lines += authors_comparison_lines(runs, authors, steps)
+    if times is not None:
+        lines += per_seed_lines(runs, times, steps)
     return "\n".join(lines) + "\n"
 
 
@@ -738,7 +772,8 @@ def main(argv=None):
     if is_offline(runs, column):
         text = offline_report(runs, out, column == SCORE, offline_runs() if opts.beside_authors else None)
     else:
-        text = report(runs, out, mujoco_runs() if opts.beside_authors else None, opts.compare_at)
+        text = report(runs, out, mujoco_runs() if opts.beside_authors else None, opts.compare_at,
+                      run_times(opts.results))
     (out / "results.md").write_text(text)
     print(text)
     print(f"written to {out}")

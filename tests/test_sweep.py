@@ -187,6 +187,20 @@ def test_aggregate_command_writes_tables_and_figures(synthetic, tmp_path_factory
     assert (out / "curves_td3.png").stat().st_size > 0
 
 
+def test_per_seed_table_and_comparison_steps(synthetic):
+    (synthetic / "EnvA-v4__td3-plain__seed1" / "done.json").write_text(json.dumps({"wall_s": 61.4, "resumed": True}))
+    (synthetic / "EnvA-v4__td3-alh-g__seed2" / "done.json").write_text(json.dumps({"wall_s": 90.0, "resumed": False}))
+    runs = aggregate.load(synthetic)
+    lines = aggregate.per_seed_lines({"EnvA-v4": runs["EnvA-v4"]}, aggregate.run_times(synthetic), steps=[200, 300])
+    assert [line for line in lines if line.startswith("| EnvA")] == [
+        "| EnvA-v4 | td3-alh-g | 1 | 30.0 | 40.0 | – |",
+        "| EnvA-v4 | td3-alh-g | 2 | 50.0 | 20.0 | 90 |",
+        "| EnvA-v4 | td3-plain | 1 | 10.0 | 20.0 | 61 (resumed: last part only) |",
+        "| EnvA-v4 | td3-plain | 2 | 20.0 | 10.0 | – |"]
+    # by default: the steps nearest to 1/3, 2/3 and all of the budget
+    assert "| task | variant | seed | @ 100 | @ 200 | @ 300 | wall (s) |" in aggregate.per_seed_lines(runs, {})
+
+
 def test_aggregate_without_results_is_a_clear_error(tmp_path):
     with pytest.raises(SystemExit, match="no finished runs"):
         aggregate.main(["--results", str(tmp_path)])
