@@ -66,7 +66,8 @@ def test_on_mujoco_the_flag_changes_nothing(script, tmp_path):
 def recorded_inputs(script, monkeypatch):
     """The largest |s| that reaches the actor and the hypothesis model's encoder M during a run."""
     seen = {"actor": 0.0, "encoder": 0.0}
-    actor_forward, encode = script.Actor.forward, script.HypothesisModel.encode
+    # _encode: where every path into M meets (weak-model update, localization, the wrapper's single tuples)
+    actor_forward, encode = script.Actor.forward, script.HypothesisModel._encode
 
     def actor_spy(self, x, h=None):
         seen["actor"] = max(seen["actor"], float(x[..., :1].abs().max()))
@@ -77,7 +78,7 @@ def recorded_inputs(script, monkeypatch):
         return encode(self, x)
 
     monkeypatch.setattr(script.Actor, "forward", actor_spy)
-    monkeypatch.setattr(script.HypothesisModel, "encode", encode_spy)
+    monkeypatch.setattr(script.HypothesisModel, "_encode", encode_spy)
     return seen
 
 
