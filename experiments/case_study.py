@@ -1,11 +1,16 @@
 """Case study on MultiNormEnv (paper Sec. 2 and 4.2, Figures 3 to 7): TD3, ALH-g and ALH-a under
 the non-bias and the bias scheme, each run one process of td3_alh.py; on request the same grid on SAC
-(agents sac, sac-alh-g, sac-alh-a: sac_alh.py with --no-hypothesis, the default, --adaptive).
+(agents sac, sac-alh-g, sac-alh-a: sac_alh.py with --no-hypothesis, the default, --adaptive), and each
+agent at the input scale its script does not default to: td3-scaled, alh-g-scaled and alh-a-scaled run
+td3_alh.py with --scale-bounded-obs (s mapped onto [-1, 1]), sac-raw, sac-alh-g-raw and sac-alh-a-raw run
+sac_alh.py with --no-scale-bounded-obs (raw s); the agent's name is in its run folder and done.json, the
+flag in its argv.
 
     python experiments/case_study.py                  # the default budget: 5 seeds, 50k steps
     python experiments/case_study.py --seeds 10 --total-timesteps 100000 --results DIR
     python experiments/case_study.py --paper          # the paper's budget: 2M steps, 10 seeds
     python experiments/case_study.py --agents sac sac-alh-g sac-alh-a --schemes non-bias --seeds 10 --results DIR
+    python experiments/case_study.py --agents td3-scaled alh-g-scaled alh-a-scaled --seeds 30 --results DIR
     python experiments/plot_case_study.py             # figures and tables from the results
 
 The authors' case-study configuration (docs/design.md#case-study-configuration, their run_experiments_toy.sh
@@ -15,10 +20,10 @@ U(0, 600). --cleanrl-width runs the same grid with CleanRL's 256-wide actor and 
 bootstrapping through truncation instead, for comparison. One torch thread per process (the fast
 layout for these small networks on a CPU). Runs go seed by seed (every agent and scheme of seed 1,
 then of seed 2, ...), so an interrupted grid has balanced seeds. Each run keeps, in its folder
-under --results: eval.csv, eval_states.npz (the states of every evaluation episode),
-value_curve.npz (the critic's value curve at the end of training) and done.json (its command and
-wall time). A repeated command skips finished runs and resumes unfinished ones from their last
-checkpoint.
+under --results: eval.csv, eval_states.npz (the states of every evaluation episode, in raw s),
+value_curve.npz (the critic's value curve at the end of training), value_curves.npz (at every evaluation)
+and done.json (its command and wall time; for a run that stopped on a non-finite loss, where). A repeated
+command skips finished runs and resumes unfinished ones from their last checkpoint.
 """
 
 from __future__ import annotations
