@@ -2,9 +2,9 @@
 
 from gymnasium.envs.registration import register, registry
 
-from envs.multinorm import GLOBAL_MAXIMUM, VALUE_GRID, MultiNormEnv, multinorm_reward, value_curve
+from envs.multinorm import GLOBAL_MAXIMUM, LOCAL_MAXIMUM, VALUE_GRID, MultiNormEnv, multinorm_reward, value_curve
 
-__all__ = ["GLOBAL_MAXIMUM", "VALUE_GRID", "MultiNormEnv", "multinorm_reward", "value_curve"]
+__all__ = ["GLOBAL_MAXIMUM", "LOCAL_MAXIMUM", "VALUE_GRID", "MultiNormEnv", "multinorm_reward", "value_curve"]
 
 if "MultiNormEnv-v0" not in registry:
     register(

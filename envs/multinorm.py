@@ -16,6 +16,7 @@ PEAK_SPACING = 120.0
 # c_k of the six Gaussian bumps centred at 0, 120, ..., 600 (the paper's Theta).
 PEAK_WEIGHTS = (-81.0, -27.0, 3.0, -9.0, 27.0, -81.0)
 GLOBAL_MAXIMUM = 480.0
+LOCAL_MAXIMUM = 240.0  # the only other state with a positive reward peak (+0.060)
 
 
 def multinorm_reward(next_state: np.ndarray | float, width: float = 20.0) -> np.ndarray:

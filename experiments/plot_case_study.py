@@ -44,7 +44,7 @@ from PIL import Image  # noqa: E402  (a dependency of matplotlib)
 from scipy import stats  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from envs import GLOBAL_MAXIMUM, multinorm_reward  # noqa: E402
+from envs import GLOBAL_MAXIMUM, LOCAL_MAXIMUM, multinorm_reward  # noqa: E402
 from experiments.aggregate import panel_grid, shared_legend  # noqa: E402
 from experiments.authors_runs import CASE_STUDY_STEPS, SOURCE, case_study_runs  # noqa: E402
 from experiments.case_study import (  # noqa: E402
@@ -71,6 +71,8 @@ AUTHORS_BIN_EDGES = np.linspace(-10.0, 610.0, 100)
 _CENTRES = (AUTHORS_BIN_EDGES[:-1] + AUTHORS_BIN_EDGES[1:]) / 2
 _IN_BAND = np.flatnonzero(np.abs(_CENTRES - GLOBAL_MAXIMUM) <= 30.0)
 NEAR_BAND = (float(AUTHORS_BIN_EDGES[_IN_BAND[0]]), float(AUTHORS_BIN_EDGES[_IN_BAND[-1] + 1]))
+_IN_LOCAL_BAND = np.flatnonzero(np.abs(_CENTRES - LOCAL_MAXIMUM) <= 30.0)
+LOCAL_BAND = (float(AUTHORS_BIN_EDGES[_IN_LOCAL_BAND[0]]), float(AUTHORS_BIN_EDGES[_IN_LOCAL_BAND[-1] + 1]))
 ARRIVAL_FRACTION = 0.5  # an evaluation "is at 480" when at least this fraction of its states is near 480
 STATE_BINS = np.linspace(0, 600, 61)
 MAX_COLUMNS = 100  # evaluations per state-figure panel; more are pooled (a 2M-step run has 400)
@@ -134,9 +136,14 @@ def load_results(results: Path):
     return {key: sorted(seeds, key=lambda r: r["seed"]) for key, seeds in runs.items()}
 
 
+def in_band(states: np.ndarray, band: tuple[float, float]) -> np.ndarray:
+    """Which ``states`` lie in ``band`` (lower edge included, upper excluded, as a histogram bin)."""
+    return (states >= band[0]) & (states < band[1])
+
+
 def fraction_near_maximum(states: np.ndarray, band: tuple[float, float] = NEAR_BAND) -> float:
-    """The fraction of ``states`` in ``band`` (lower edge included, upper excluded, as a histogram bin)."""
-    return float(np.mean((states >= band[0]) & (states < band[1])))
+    """The fraction of ``states`` in ``band``."""
+    return float(np.mean(in_band(states, band)))
 
 
 def arrival_step(near_by_step: dict[int, float], threshold: float = ARRIVAL_FRACTION) -> int | None:
@@ -263,7 +270,8 @@ def arrivals_by(seeds, limit: int | None = None) -> list[int]:
 
 def rates_table(runs) -> str:
     lines = ["| scheme | agent | seeds | last step | arrived | rate | 95% Wilson interval | p vs plain "
-             "| median arrival step | at 480 at the last step |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| p vs plain (two-sided) | median arrival step | at 480 at the last step |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     arrived = {key: arrivals_by(seeds) for key, seeds in runs.items()}
     for scheme, agent in present(runs):
         seeds, arrivals = runs[(agent, scheme)], arrived[(agent, scheme)]
@@ -271,17 +279,19 @@ def rates_table(runs) -> str:
         stopped = len(seeds) - len(complete(seeds))
         low, high = wilson_interval(len(arrivals), len(seeds))
         base = (plain_agent(agent), scheme)
-        p = ("–" if agent == base[0] or base not in runs
-             else f"{fisher_one_sided(len(arrivals), len(seeds), len(arrived[base]), len(runs[base])):.3f}")
+        counts = (len(arrivals), len(seeds), len(arrived[base]), len(runs[base])) if base in runs else None
+        p, p_both = (("–", "–") if agent == base[0] or counts is None
+                     else (f"{fisher_one_sided(*counts):.3f}", f"{fisher_two_sided(*counts):.3f}"))
         median = f"{np.median(arrivals):.0f}" if arrivals else "–"
         n = f"{len(seeds)}" + (f" ({stopped} stopped)" if stopped else "")
         lines.append(f"| {scheme} | {LABELS[agent]} | {n} | {common_steps(complete(seeds) or seeds)[-1]} "
-                     f"| {len(arrivals)} "
-                     f"| {len(arrivals) / len(seeds):.2f} | [{low:.2f}, {high:.2f}] | {p} | {median} | {staying} |")
+                     f"| {len(arrivals)} | {len(arrivals) / len(seeds):.2f} | [{low:.2f}, {high:.2f}] "
+                     f"| {p} | {p_both} | {median} | {staying} |")
     lines += ["", "'arrived': seeds with an arrival step (table above) within their budget; 'rate': arrived / seeds, "
               "with its 95% Wilson score interval (no continuity correction); 'p vs plain': one-sided Fisher exact "
               "test that the agent arrives more often than the plain learner (TD3, or SAC for the SAC agents) under "
-              "the same scheme and input scale (small: unlikely by chance); 'median arrival step': over the seeds "
+              "the same scheme and input scale (small: unlikely by chance), and the two-sided test that the two rates "
+              "differ (small also when the plain learner arrives more often); 'median arrival step': over the seeds "
               "that arrived only; 'at 480 at the last step': seeds whose last evaluation still meets the arrival "
               "criterion; 'stopped': seeds that stopped on a non-finite loss, counted as not arrived."]
     return "\n".join(lines) + "\n"
@@ -389,6 +399,31 @@ def fixed_step_table(runs, authors=None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def location_table(runs) -> str:
+    """Where our runs' evaluation states are at the last step all runs share: near the global maximum (480), near
+    the local one (240, the same band around it), elsewhere; and the seeds with at least half of them at each
+    maximum. A run that never reaches 480 may still have learned the local maximum, which the return hides."""
+    step = budget(runs)
+    lines = [f"| scheme | agent | seeds | near 480 @ {step} | near 240 @ {step} | elsewhere @ {step} "
+             "| seeds mostly near 480 | seeds mostly near 240 |", "|---|---|---|---|---|---|---|---|"]
+    for scheme, agent in present(runs):
+        seeds = complete(runs[(agent, scheme)])
+        if not seeds:
+            continue
+        near = [r["near"][step] for r in seeds]
+        local = [fraction_near_maximum(r["states"][step], LOCAL_BAND) for r in seeds]
+        elsewhere = [float(np.mean(~in_band(r["states"][step], NEAR_BAND) & ~in_band(r["states"][step], LOCAL_BAND)))
+                     for r in seeds]
+        mostly = [sum(f >= ARRIVAL_FRACTION for f in fractions) for fractions in (near, local)]
+        lines.append(f"| {scheme} | {LABELS[agent]} | {len(seeds)} | {mean_std(near)} | {mean_std(local)} "
+                     f"| {mean_std(elsewhere)} | {mostly[0]} | {mostly[1]} |")
+    lines += ["", f"Fractions of the evaluation states (10 episodes from U(0, 600)) near 480, in [{NEAR_BAND[0]:.2f}, "
+              f"{NEAR_BAND[1]:.2f}), near 240, in [{LOCAL_BAND[0]:.2f}, {LOCAL_BAND[1]:.2f}) (the authors' histogram "
+              "bins whose centres lie within 30 of each maximum), and elsewhere: mean ± std over seeds; 'mostly': at "
+              f"least {ARRIVAL_FRACTION:g} of them there. Runs that stopped on a non-finite loss are left out."]
+    return "\n".join(lines) + "\n"
+
+
 def peak_cell(peaks: list[float]) -> str:
     near = sum(NEAR_BAND[0] <= p < NEAR_BAND[1] for p in peaks)
     return f"{np.median(peaks):.0f} [{min(peaks):.0f}–{max(peaks):.0f}], {near}/{len(peaks)} near 480"
@@ -447,6 +482,7 @@ def results_markdown(runs, authors=None) -> str:
     if any(input_scale(agent) == "raw" and (at_other_scale(agent), scheme) in runs for scheme, agent in present(runs)):
         sections.append(("Input scale: the same agent on raw and on scaled states", scale_table(runs)))
     sections += [("Return and time near s = 480 at fixed steps", fixed_step_table(runs, authors)),
+                 ("Where the evaluation states are at the end", location_table(runs)),
                  ("Where the value curve peaks", value_peak_table(runs, authors)),
                  *[(f"Per seed, {scheme} scheme", per_seed_table(runs, scheme))
                    for scheme in SCHEMES if any(s == scheme for s, _ in present(runs))],

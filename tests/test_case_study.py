@@ -261,7 +261,8 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
     sections = markdown.split("## ")[1:]
     assert [s.splitlines()[0] for s in sections] == [
         "Arrival at s = 480, per seed", "Arrival rate over seeds", "Return and time near s = 480 at fixed steps",
-        "Where the value curve peaks", "Per seed, non-bias scheme", "Per seed, bias scheme", "Time per run"]
+        "Where the evaluation states are at the end", "Where the value curve peaks", "Per seed, non-bias scheme",
+        "Per seed, bias scheme", "Time per run"]
     rows = [[line for line in s.splitlines() if line.startswith("|")] for s in sections]
     assert rows[0] == [
         "| scheme | agent | seed 1 | seed 2 |",
@@ -272,10 +273,10 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
         "| bias | ALH-a | 100* |  |",  # arrived, and left 480 again by its last evaluation
     ]
     assert rows[1][2:] == [  # no bias TD3 in the folder: no p there; non-bias ALH-a 2/2 vs TD3 0/2: C(2,2)/C(4,2)
-        "| non-bias | TD3 | 2 | 400 | 0 | 0.00 | [0.00, 0.66] | – | – | 0 |",
-        "| non-bias | ALH-a | 2 | 400 | 2 | 1.00 | [0.34, 1.00] | 0.167 | 250 | 2 |",
-        "| bias | ALH-g | 2 | 400 | 1 | 0.50 | [0.09, 0.91] | – | 400 | 1 |",
-        "| bias | ALH-a | 1 | 400 | 1 | 1.00 | [0.21, 1.00] | – | 100 | 0 |",
+        "| non-bias | TD3 | 2 | 400 | 0 | 0.00 | [0.00, 0.66] | – | – | – | 0 |",
+        "| non-bias | ALH-a | 2 | 400 | 2 | 1.00 | [0.34, 1.00] | 0.167 | 0.333 | 250 | 2 |",
+        "| bias | ALH-g | 2 | 400 | 1 | 0.50 | [0.09, 0.91] | – | – | 400 | 1 |",
+        "| bias | ALH-a | 1 | 400 | 1 | 1.00 | [0.21, 1.00] | – | – | 100 | 0 |",
     ]
     assert rows[2][0] == ("| scheme | agent | seeds | return @ 200 | return @ 300 | return @ 400 "
                           "| near 480 @ 200 | near 480 @ 300 | near 480 @ 400 |")
@@ -286,20 +287,28 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
         "| bias | ALH-g | 2 | -4.00 ± 1.00 | -4.00 ± 1.00 | -4.00 ± 1.00 | 0.00 ± 0.00 | 0.00 ± 0.00 | 0.25 ± 0.25 |",
         "| bias | ALH-a | 1 | -6.00 ± 0.00 | -6.00 ± 0.00 | -6.00 ± 0.00 | 0.20 ± 0.00 | 0.10 ± 0.00 | 0.00 ± 0.00 |",
     ]
-    assert rows[3][2:] == [  # value_curve.npz of every fake run rises to s = 600, at the run's last step
+    assert rows[3][0] == ("| scheme | agent | seeds | near 480 @ 400 | near 240 @ 400 | elsewhere @ 400 "
+                          "| seeds mostly near 480 | seeds mostly near 240 |")
+    assert rows[3][2:] == [  # every state of a fake run that is not at 480 is at 240
+        "| non-bias | TD3 | 2 | 0.05 ± 0.05 | 0.95 ± 0.05 | 0.00 ± 0.00 | 0 | 2 |",
+        "| non-bias | ALH-a | 2 | 0.75 ± 0.15 | 0.25 ± 0.15 | 0.00 ± 0.00 | 2 | 0 |",
+        "| bias | ALH-g | 2 | 0.25 ± 0.25 | 0.75 ± 0.25 | 0.00 ± 0.00 | 1 | 2 |",  # seed 1: half at each
+        "| bias | ALH-a | 1 | 0.00 ± 0.00 | 1.00 ± 0.00 | 0.00 ± 0.00 | 0 | 1 |",
+    ]
+    assert rows[4][2:] == [  # value_curve.npz of every fake run rises to s = 600, at the run's last step
         "| non-bias | TD3 | ours | 600 [600–600], 0/2 near 480 |",
         "| non-bias | ALH-a | ours | 600 [600–600], 0/2 near 480 |",
         "| bias | ALH-g | ours | 600 [600–600], 0/2 near 480 |",
         "| bias | ALH-a | ours | 600 [600–600], 0/1 near 480 |",
     ]
-    assert rows[4] == [
+    assert rows[5] == [
         "| seed | TD3 | ALH-a |",
         "|---|---|---|",
         "| 1 | never; -4.0; 600 | 200; -1.0; 600 |",
         "| 2 | never; -2.0; 600 | 300; -2.0; 600 |",
     ]
-    assert rows[5][2:] == ["| 1 | 400; -3.0; 600 | 100*; -6.0; 600 |", "| 2 | never; -5.0; 600 |  |"]
-    assert rows[6][2:] == [
+    assert rows[6][2:] == ["| 1 | 400; -3.0; 600 | 100*; -6.0; 600 |", "| 2 | never; -5.0; 600 |  |"]
+    assert rows[7][2:] == [
         "| non-bias | TD3 | 2 | 0 | 90 | 60–120 | 3.0 |",
         "| non-bias | ALH-a | 2 | 1 | 60 | 60–60 | 1.0 |",
         "| bias | ALH-g | 2 | 0 | 90 | 60–120 | 3.0 |",
@@ -307,7 +316,8 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
     ]
     for section in sections:  # every table is followed by its legend
         assert section.rstrip().splitlines()[-1].startswith(
-            ("Arrival step of each run", "'arrived'", "'return'", "State s where", "Each cell",
+            ("Arrival step of each run", "'arrived'", "'return'", "Fractions of the evaluation states",
+             "State s where", "Each cell",
              "Wall time of each run"))
 
 
@@ -420,11 +430,11 @@ def test_input_scale_table_and_runs_stopped_on_a_non_finite_loss(tmp_path):
         "| non-bias | SAC raw | stopped at 250 |  |"]
     # ALH-g scaled is compared with TD3 scaled (1/1 against 1/2: p = 2/3), not with TD3 on raw states
     assert sections["Arrival rate over seeds"][2:] == [
-        "| non-bias | TD3 | 2 | 400 | 0 | 0.00 | [0.00, 0.66] | – | – | 0 |",
-        "| non-bias | TD3 scaled | 2 | 400 | 1 | 0.50 | [0.09, 0.91] | – | 200 | 1 |",
-        "| non-bias | ALH-g scaled | 1 | 400 | 1 | 1.00 | [0.21, 1.00] | 0.667 | 100 | 1 |",
-        "| non-bias | SAC | 1 | 400 | 1 | 1.00 | [0.21, 1.00] | – | 200 | 1 |",
-        "| non-bias | SAC raw | 1 (1 stopped) | 200 | 0 | 0.00 | [0.00, 0.79] | – | – | 0 |"]
+        "| non-bias | TD3 | 2 | 400 | 0 | 0.00 | [0.00, 0.66] | – | – | – | 0 |",
+        "| non-bias | TD3 scaled | 2 | 400 | 1 | 0.50 | [0.09, 0.91] | – | – | 200 | 1 |",
+        "| non-bias | ALH-g scaled | 1 | 400 | 1 | 1.00 | [0.21, 1.00] | 0.667 | 1.000 | 100 | 1 |",
+        "| non-bias | SAC | 1 | 400 | 1 | 1.00 | [0.21, 1.00] | – | – | 200 | 1 |",
+        "| non-bias | SAC raw | 1 (1 stopped) | 200 | 0 | 0.00 | [0.00, 0.79] | – | – | – | 0 |"]
     # scaled 1/2 against raw 0/2: the one arrival lands in the scaled group with probability 1/2
     assert sections["Input scale: the same agent on raw and on scaled states"][2:] == [
         "| non-bias | TD3 | 0/2 = 0.00 [0.00, 0.66] | 1/2 = 0.50 [0.09, 0.91] | 0.500 | 1.000 |",

@@ -140,3 +140,11 @@ def test_global_maximum_constant():
     assert envs.GLOBAL_MAXIMUM == 480.0
     grid = np.linspace(0, 600, 6001)
     assert grid[np.argmax(multinorm_reward(grid))] == pytest.approx(480.0, abs=0.1)
+
+
+def test_local_maximum_constant_is_the_other_positive_peak():
+    assert envs.LOCAL_MAXIMUM == 240.0
+    grid = np.linspace(0, 600, 6001)
+    reward = multinorm_reward(grid)
+    peaks = grid[1:-1][(reward[1:-1] > reward[:-2]) & (reward[1:-1] > reward[2:]) & (reward[1:-1] > 0)]
+    np.testing.assert_allclose(peaks, [240.0, 480.0], atol=0.1)  # local maxima with a positive reward
