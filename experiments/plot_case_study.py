@@ -705,6 +705,8 @@ def main(argv=None):
     parser.add_argument("--out", type=Path, default=None, help="default: <first results folder>/figures")
     parser.add_argument("--agents", nargs="+", choices=list(AGENTS), default=None,
                         help="report only these agents (default: every agent with finished runs)")
+    parser.add_argument("--schemes", nargs="+", choices=list(SCHEMES), default=None,
+                        help="report only these schemes (default: every scheme with finished runs)")
     parser.add_argument("--seeds", type=int, default=None,
                         help="report only seeds 1 to this (default: every finished seed)")
     parser.add_argument("--value-step", type=int, default=None,
@@ -721,7 +723,8 @@ def main(argv=None):
                 raise SystemExit(f"plot_case_study.py: error: {key[0]} under the {key[1]} scheme is in two --results "
                                  f"folders (the second: {folder}); give each agent's runs once")
             runs[key] = [r for r in seeds if opts.seeds is None or r["seed"] <= opts.seeds]
-    runs = {key: seeds for key, seeds in runs.items() if seeds and (opts.agents is None or key[0] in opts.agents)}
+    runs = {key: seeds for key, seeds in runs.items() if seeds and (opts.agents is None or key[0] in opts.agents)
+            and (opts.schemes is None or key[1] in opts.schemes)}
     if not runs:
         raise SystemExit(f"plot_case_study.py: error: no finished run has a seed from 1 to {opts.seeds}")
     authors = {key: seeds for key, seeds in case_study_runs().items() if key in runs} if opts.authors else {}

@@ -359,6 +359,15 @@ def test_the_authors_runs_sit_beside_ours_in_every_table(fake_results):
     assert "| non-bias | ALH-a | authors | 480 [480–480], 1/1 near 480 |" in peaks
 
 
+def test_agents_schemes_and_seeds_select_what_the_report_holds(fake_results, tmp_path):
+    out = tmp_path / "figures"
+    plot_case_study.main(["--results", str(fake_results), "--out", str(out), "--no-authors",
+                          "--agents", "alh-a", "alh-g", "--schemes", "bias", "--seeds", "1"])
+    rows = [line for line in (out / "results.md").read_text().split("## ")[1].splitlines() if line.startswith("|")]
+    assert rows[2:] == ["| bias | ALH-g | 400 |", "| bias | ALH-a | 100* |"]
+    assert not (out / "state_distribution_non-bias.png").exists()
+
+
 def test_every_figure_is_written_and_modest_in_size(fake_results, tmp_path):
     out = tmp_path / "figures"
     plot_case_study.main(["--results", str(fake_results), "--out", str(out)])
