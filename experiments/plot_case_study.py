@@ -577,25 +577,33 @@ def plot_state_distributions(runs, scheme, path: Path, gamma=0.25):
 
 
 def scheme_agent_grid(runs, title):
-    """A figure of one panel per scheme and agent, shared axes, and its [(axes, agent, scheme, seeds)] of the
-    groups with finished runs: one agent's spread per panel stays readable at 10 seeds, where three
+    """A figure of one panel per scheme and agent with finished runs, shared axes, and its
+    [(axes, agent, scheme, seeds)]: one agent's spread per panel stays readable at 10 seeds, where three
     overlapping bands in one panel would not. A scheme takes one row of at most three agents, or more rows
-    for more agents (SAC's beside TD3's), so that the figure keeps its width."""
-    schemes = [s for s in SCHEMES if any((a, s) in runs for a in AGENTS)]
-    agents = [a for a in AGENTS if any((a, s) in runs for s in SCHEMES)]
-    rows, cols = panel_grid(len(agents))
-    fig, axes = plt.subplots(len(schemes) * rows, cols, figsize=(FIGURE_WIDTH, 1.2 + 2.3 * len(schemes) * rows),
+    for more agents (SAC's beside TD3's), so that the figure keeps its width; an agent without runs under a
+    scheme gets no panel there."""
+    blocks = [(s, [a for a in AGENTS if (a, s) in runs]) for s in SCHEMES]
+    blocks = [(scheme, agents) for scheme, agents in blocks if agents]
+    cols = max(panel_grid(len(agents))[1] for _, agents in blocks)
+    first_row, rows = [], 0  # each block's first row, and the rows of all blocks
+    for _, agents in blocks:
+        first_row.append(rows)
+        rows += -(-len(agents) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(FIGURE_WIDTH, 1.2 + 2.3 * rows),
                              sharex=True, sharey=True, squeeze=False, layout="constrained")
     fig.suptitle(title, fontsize=10)
-    for block, i in product(range(len(schemes)), range(len(agents), rows * cols)):  # a block's spare panels
-        axes[block * rows + i // cols][i % cols].axis("off")
+    used = set()
     groups = []
-    for (block, scheme), (i, agent) in product(enumerate(schemes), enumerate(agents)):
-        ax, seeds = axes[block * rows + i // cols][i % cols], runs.get((agent, scheme), [])
-        ax.set_title(f"{LABELS[agent]}, {scheme} ({len(seeds)} seeds)", fontsize=8)
-        ax.tick_params(labelsize=7)
-        if seeds:
+    for (scheme, agents), row in zip(blocks, first_row, strict=True):
+        for i, agent in enumerate(agents):
+            ax, seeds = axes[row + i // cols][i % cols], runs[(agent, scheme)]
+            used.add((row + i // cols, i % cols))
+            ax.set_title(f"{LABELS[agent]}, {scheme} ({len(seeds)} seeds)", fontsize=8)
+            ax.tick_params(labelsize=7)
             groups.append((ax, agent, scheme, seeds))
+    for r, c in product(range(rows), range(cols)):  # the blocks' spare panels
+        if (r, c) not in used:
+            axes[r][c].axis("off")
     return fig, groups
 
 

@@ -68,8 +68,8 @@ def test_tiny_case_study_records_and_plots_every_file(tmp_path):
     plot_case_study.main(["--results", str(results), "--out", str(out)])
     assert sorted(p.name for p in out.iterdir()) == FILES_WRITTEN
     table = (out / "results.md").read_text()
-    # one row in each of our 5 tables, and the authors' rates beside ours
-    assert table.count("| non-bias | TD3 | ") == 6 and table.count("| bias | ALH-a | ") == 6
+    # one row in each of our 6 tables, and the authors' rates beside ours
+    assert table.count("| non-bias | TD3 | ") == 7 and table.count("| bias | ALH-a | ") == 7
     assert table.count("| non-bias | TD3 (authors) |") == 1  # the arrival row; they have no step 300 or 600
     assert "return @ 600" in table and "near 480 @ 300" in table and "peak @ 600" in table
     plot_case_study.main(["--results", str(results), "--out", str(tmp_path / "plain"), "--no-authors"])
@@ -453,3 +453,12 @@ def test_input_scale_table_and_runs_stopped_on_a_non_finite_loss(tmp_path):
     assert fixed[0].startswith("| scheme | agent | seeds | return @ 200 | return @ 300 | return @ 400 |")
     assert not any("SAC raw" in row for row in fixed)
     assert sections["Per seed, non-bias scheme"][2].endswith("| stopped at 250; -1.0; 600 |")  # seed 1
+
+
+def test_figures_draw_no_panel_for_an_agent_without_runs_under_a_scheme(fake_results):
+    runs = plot_case_study.load_results(fake_results)  # non-bias: TD3, ALH-a; bias: ALH-g, ALH-a
+    fig, groups = plot_case_study.scheme_agent_grid(runs, "title")
+    assert [(agent, scheme) for _, agent, scheme, _ in groups] == [
+        ("td3", "non-bias"), ("alh-a", "non-bias"), ("alh-g", "bias"), ("alh-a", "bias")]
+    assert sum(ax.axison for ax in fig.axes) == 4  # a 2 x 2 grid: no empty panel for bias TD3
+    plot_case_study.plt.close(fig)
