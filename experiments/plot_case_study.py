@@ -253,7 +253,7 @@ def arrival_table(runs, authors=None) -> str:
               f"[{NEAR_BAND[0]:.2f}, {NEAR_BAND[1]:.2f}) (the authors' histogram bins whose centres lie within 30 "
               "of 480); starred: no longer at 480 at the run's last evaluation. 'never': not within the run's "
               "budget; 'stopped at N': the run stopped on a non-finite loss at step N (counted as not arrived); "
-              "blank: run not finished."]
+              "blank: no finished run (not run, or still running)."]
     if authors:
         lines.append(f"Rows '(authors)': the authors' published runs ({SOURCE}), their seeds 0 to 9 in the columns "
                      f"of seeds 1 to 10, over their 2M steps; in parentheses: arrivals after our budget ({limit} "
@@ -556,7 +556,7 @@ def plot_state_distributions(runs, scheme, path: Path, gamma=0.25):
         if (agent, seed) in by_run:
             mesh = draw_run_states(ax, by_run[(agent, seed)], norm)
         else:
-            ax.text(0.5, 0.5, "not finished", transform=ax.transAxes, ha="center", va="center", fontsize=7)
+            ax.text(0.5, 0.5, "no finished run", transform=ax.transAxes, ha="center", va="center", fontsize=7)
         if row == 0:
             ax.set_title(LABELS[agent], fontsize=9)
         if col == 0:
