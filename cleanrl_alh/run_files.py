@@ -58,7 +58,8 @@ def check_ranges(args, rules: dict[str, tuple[Callable[[float], bool], str]]) ->
     for name, (ok, meaning) in rules.items():
         value = getattr(args, name)
         if value is not None and not ok(value):
-            raise ConfigError(f"{flag(name)} must be {meaning}, got {value}.")
+            finite = not isinstance(value, float) or math.isfinite(value)
+            raise ConfigError(f"{flag(name)} must be {meaning}{'' if finite else ' and finite'}, got {value}.")
 
 
 def given_flags(args, names: Iterable[str]) -> list[str]:

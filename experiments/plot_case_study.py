@@ -68,11 +68,17 @@ COLOURS = {"td3": "tab:orange", "alh-g": "tab:blue", "alh-a": "tab:green", "sac"
 # centres lie within 30 of 480, i.e. s in [447.17, 509.80), so that our fractions and those of the authors'
 # published runs mean the same thing.
 AUTHORS_BIN_EDGES = np.linspace(-10.0, 610.0, 100)
-_CENTRES = (AUTHORS_BIN_EDGES[:-1] + AUTHORS_BIN_EDGES[1:]) / 2
-_IN_BAND = np.flatnonzero(np.abs(_CENTRES - GLOBAL_MAXIMUM) <= 30.0)
-NEAR_BAND = (float(AUTHORS_BIN_EDGES[_IN_BAND[0]]), float(AUTHORS_BIN_EDGES[_IN_BAND[-1] + 1]))
-_IN_LOCAL_BAND = np.flatnonzero(np.abs(_CENTRES - LOCAL_MAXIMUM) <= 30.0)
-LOCAL_BAND = (float(AUTHORS_BIN_EDGES[_IN_LOCAL_BAND[0]]), float(AUTHORS_BIN_EDGES[_IN_LOCAL_BAND[-1] + 1]))
+
+
+def _authors_band(centre: float) -> tuple[float, float]:
+    """The edges of the authors' histogram bins whose centres lie within 30 of ``centre``."""
+    centres = (AUTHORS_BIN_EDGES[:-1] + AUTHORS_BIN_EDGES[1:]) / 2
+    inside = np.flatnonzero(np.abs(centres - centre) <= 30.0)
+    return float(AUTHORS_BIN_EDGES[inside[0]]), float(AUTHORS_BIN_EDGES[inside[-1] + 1])
+
+
+NEAR_BAND = _authors_band(GLOBAL_MAXIMUM)
+LOCAL_BAND = _authors_band(LOCAL_MAXIMUM)  # the same band around the local maximum
 ARRIVAL_FRACTION = 0.5  # an evaluation "is at 480" when at least this fraction of its states is near 480
 STATE_BINS = np.linspace(0, 600, 61)
 MAX_COLUMNS = 100  # evaluations per state-figure panel; more are pooled (a 2M-step run has 400)
@@ -425,7 +431,7 @@ def location_table(runs) -> str:
 
 
 def peak_cell(peaks: list[float]) -> str:
-    near = sum(NEAR_BAND[0] <= p < NEAR_BAND[1] for p in peaks)
+    near = int(in_band(np.asarray(peaks), NEAR_BAND).sum())
     return f"{np.median(peaks):.0f} [{min(peaks):.0f}–{max(peaks):.0f}], {near}/{len(peaks)} near 480"
 
 

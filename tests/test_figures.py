@@ -6,6 +6,7 @@ every panel, where it hides no curve."""
 from itertools import combinations
 from unittest import mock
 
+import matplotlib.pyplot as plt
 import pytest
 from matplotlib.text import Text
 
@@ -27,7 +28,9 @@ def figures(monkeypatch):
     monkeypatch.setattr(aggregate, "save_figure", lambda fig, path: drawn.setdefault(path.name, (fig, aggregate.DPI)))
     monkeypatch.setattr(plot_case_study, "save_png",
                         lambda fig, path: drawn.setdefault(path.name, (fig, plot_case_study.DPI)))
-    return drawn
+    yield drawn
+    for fig, _ in drawn.values():
+        plt.close(fig)
 
 
 def drawn_texts(fig, dpi: int) -> list[Text]:

@@ -178,6 +178,7 @@ def cli(*flags):
     (["--mini-batch-size", "300"], "--mini-batch-size must be in [1, --batch-size = 256]"),
     (["--batch-size", "0"], "--batch-size must be positive"),
     (["--hypothesis-dim", "-4"], "--hypothesis-dim must be positive"),
+    (["--learning-rate", "inf"], "--learning-rate must be positive and finite, got inf."),
     (["--env-id", "NoSuchEnv-v9"], "unknown environment id 'NoSuchEnv-v9'"),
     (["--env-id", "CartPole-v1"], "CartPole-v1 has a Discrete action space"),
     (["--env-id", "Hopper-v4", "--bias-scheme"], "--bias-scheme only applies to MultiNormEnv-v0"),
