@@ -17,7 +17,7 @@ Online presets (every value can be overridden by its flag):
          150k steps (where the authors' runs already separate ALH from TD3; about 3.5 h on a 2-core machine at
          two runs at a time, docs/mujoco.md).
   hopper-200k: the same on Hopper-v4 to 200k steps (the authors' Hopper runs separate ALH from TD3 at 150k
-         and 200k); about 10 CPU-hours.
+         and 200k); about 12 CPU-hours (6 hours on a 2-core machine at two runs at a time).
   sac-halfcheetah-50k: HalfCheetah-v4; sac-plain and sac-alh-a; 3 seeds; 50k steps with SAC's own 5k random
          warm-up steps; evaluation every 5000 steps over 10 episodes; bootstrapping through truncation (SAC's
          and the scripts' default).
