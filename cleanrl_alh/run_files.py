@@ -349,6 +349,22 @@ def write_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
     save_atomically(buffer.getvalue(), path)
 
 
+def write_eval_states(path: str, eval_states: dict[int, list]) -> None:
+    """eval_states.npz, atomically, from {evaluation step: one record per episode}: ``step{k}_episode{i}`` holds
+    the episode's raw states (T + 1, |s|), ``..._actions`` its executed actions (T, |a|) and, for an agent with
+    hypotheses, ``..._h_norms`` the norm of the h' each action was chosen with (T,). A record is the dict of
+    ``evaluate`` (its "states", "actions", "h_norms"), or the states array alone (checkpoints of older runs)."""
+    arrays = {}
+    for step, episodes in eval_states.items():
+        for i, record in enumerate(episodes):
+            key = f"step{step}_episode{i}"
+            if not isinstance(record, dict):
+                record = {"states": record}
+            arrays[key] = record["states"]
+            arrays.update({f"{key}_{name}": record[name] for name in ("actions", "h_norms") if name in record})
+    write_npz(path, arrays)
+
+
 def multinorm_value_curve(q: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """(raw, normalised) values of ``q`` over MultiNormEnv's VALUE_GRID (``envs.value_curve``: the paper's
     value monitoring). The project's ``envs`` package is imported here, where a run needs it."""

@@ -44,7 +44,7 @@ from cleanrl_alh.run_files import (
     set_rng_state,
     snapshot_envs,
     write_eval_csv,
-    write_npz,
+    write_eval_states,
     write_value_curves,
 )
 
@@ -389,7 +389,9 @@ class ReplayBuffer:
 def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None):
     """Deterministic episodes from a fresh env; h' starts at the live h_0 in every episode (in the first
     one only with --authors-rollout) and adapts after each step unless --no-adaptation.
-    Returns (returns, visited raw states, last h'); ``scaling``: the run's --scale-bounded-obs map, or None."""
+    Returns (returns, episodes, last h'): with ``capture_states``, each episode's raw states, executed actions
+    and (ALH) the norm of the h' each action was chosen with, else None per episode; ``scaling``: the run's
+    --scale-bounded-obs map, or None."""
     env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,
                    reset_hypothesis=not args.authors_rollout, scaling=scaling)()
     raw = (lambda x: x) if scaling is None else scaling.raw
@@ -400,18 +402,23 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False, scalin
     actor.eval()
     for episode in range(args.eval_episodes):
         obs, _ = env.reset(seed=eval_seed + episode, options=options)
-        done, episode_return, episode_states = False, 0.0, [raw(obs[:obs_dim])]
+        done, episode_return = False, 0.0
+        trace = {"states": [raw(obs[:obs_dim])], "actions": [], "h_norms": []}
         while not done:
             with torch.no_grad():
                 o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
                 h = o[:, obs_dim:] if model is not None else None
-                action = actor(o[:, :obs_dim], h)[0].cpu().numpy()
-            obs, reward, terminated, truncated, _ = env.step(action.clip(env.action_space.low, env.action_space.high))
+                action = actor(o[:, :obs_dim], h)[0].cpu().numpy().clip(env.action_space.low, env.action_space.high)
+            if capture_states:
+                trace["actions"].append(action)
+                if model is not None:
+                    trace["h_norms"].append(np.linalg.norm(obs[obs_dim:]))
+            obs, reward, terminated, truncated, _ = env.step(action)
             episode_return += float(reward)
-            episode_states.append(raw(obs[:obs_dim]))
+            trace["states"].append(raw(obs[:obs_dim]))
             done = terminated or truncated
         returns.append(episode_return)
-        states.append(np.stack(episode_states) if capture_states else None)
+        states.append({k: np.stack(v) for k, v in trace.items() if v} if capture_states else None)
         if model is not None:
             last_h = obs[obs_dim:].copy()
     actor.train()
@@ -702,8 +709,7 @@ def main(args: Args):
             write_eval_csv(os.path.join(run_dir, "eval.csv"), eval_rows)
             if args.save_eval_states:
                 eval_states[step] = states
-                write_npz(os.path.join(run_dir, "eval_states.npz"),
-                          {f"step{k}_episode{i}": v for k, eps in eval_states.items() for i, v in enumerate(eps)})
+                write_eval_states(os.path.join(run_dir, "eval_states.npz"), eval_states)
             if args.save_value_curves:  # reads the critics only: no random numbers, nothing else changes
                 value_curves[step] = multinorm_value_curve(twin_q_min(qf.q1, qf.q2, last_eval_h, device, scaling))
                 write_value_curves(os.path.join(run_dir, "value_curves.npz"), value_curves)

@@ -50,6 +50,11 @@ def base_agent(agent: str) -> str:
 
 
 BASE_AGENTS = {"td3": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"],
+               # controls: ALH-g whose actor and critics never get a hypothesis about the state at hand (one M(o) of
+               # the whole batch in training, the live h_0 in rollout and a fixed h_0 in evaluation), and ALH-a
+               # evaluated with h_0 fixed
+               "alh-g-no-localization-no-adaptation": ["--no-localization", "--no-adaptation"],
+               "alh-a-no-adaptation": ["--adaptive", "--no-adaptation"],
                "sac": ["--no-hypothesis"], "sac-alh-g": [], "sac-alh-a": ["--adaptive"]}
 # The input scale each agent's script does not default to, as an agent of its own whose folder, done.json and
 # argv say so: td3_alh.py feeds raw states by default (the authors'), sac_alh.py scaled ones (docs/design.md).

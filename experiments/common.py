@@ -4,9 +4,11 @@ training runs as subprocesses, a few at a time, skipping the ones that already f
 from __future__ import annotations
 
 import fcntl
+import importlib.metadata
 import importlib.util
 import json
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -40,9 +42,9 @@ OUTPUT_ONLY_FLAGS = ("--save-value-curves",)
 
 
 def run_identity(config: dict) -> dict:
-    """A run's config without what does not change its numbers: the last invocation's timing, and the
-    output-only flags of its argv."""
-    identity = {k: v for k, v in config.items() if k not in ("wall_s", "resumed", "stopped")}
+    """A run's config without what does not change its numbers: the last invocation's timing and provenance,
+    and the output-only flags of its argv."""
+    identity = {k: v for k, v in config.items() if k not in ("wall_s", "resumed", "stopped", "provenance")}
     if "argv" in identity:
         identity["argv"] = [a for a in identity["argv"] if a not in OUTPUT_ONLY_FLAGS]
     return identity
@@ -53,13 +55,54 @@ def is_done(folder: Path, config: dict) -> bool:
     return marker.is_file() and run_identity(json.loads(marker.read_text())) == run_identity(config)
 
 
+def cpu_model() -> str:
+    """The CPU's model name as the kernel reports it (/proc/cpuinfo), else what ``platform`` knows."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def code_revision(root: Path = ROOT) -> dict:
+    """The commit of the code at ``root`` and whether its tracked files outside experiments/results differ from
+    it (``clean``); both None outside a git checkout (an installed copy, a tarball)."""
+    def git(*args):
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, check=True).stdout
+
+    try:
+        commit = git("rev-parse", "HEAD").strip()
+        changes = git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!experiments/results")
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "clean": None}
+    return {"commit": commit, "clean": not changes.strip()}
+
+
+def provenance() -> dict:
+    """Where a result came from: the code revision, the CPU, and the versions of Python and of the libraries that
+    compute its numbers."""
+    versions = {}
+    for package in ("torch", "gymnasium", "mujoco", "numpy"):
+        try:
+            versions[package] = importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            versions[package] = None
+    return {**code_revision(), "cpu": cpu_model(), "machine": platform.machine(),
+            "python": platform.python_version(), **versions}
+
+
 def mark_done(folder: Path, config: dict, wall_s: float | None = None, resumed: bool = False,
               stopped: dict | None = None) -> None:
-    """done.json: the run's config, plus the wall time of the invocation that finished it and whether
-    that invocation resumed a checkpoint (then wall_s covers only the last part of the run), and for a run
+    """done.json: the run's config and ``provenance()``, plus the wall time of the invocation that finished it and
+    whether that invocation resumed a checkpoint (then wall_s covers only the last part of the run), and for a run
     that stopped on a non-finite loss, where (``stopped``: step, loss and value)."""
     tmp = folder / (DONE + ".tmp")
-    record = config if wall_s is None else {**config, "wall_s": round(wall_s, 1), "resumed": resumed}
+    record = {**config, "provenance": provenance()}
+    if wall_s is not None:
+        record.update(wall_s=round(wall_s, 1), resumed=resumed)
     if stopped is not None:
         record = {**record, "stopped": stopped}
     tmp.write_text(json.dumps(record, indent=1, sort_keys=True))

@@ -96,13 +96,15 @@ def read_eval_csv(path: Path):
     return np.array([int(r["step"]) for r in rows]), np.array([float(r["mean"]) for r in rows])
 
 
-def read_eval_states(path: Path) -> dict[int, np.ndarray]:
-    """{evaluation step: every state visited by that evaluation's episodes, flattened}."""
+def read_eval_states(path: Path, what: str = "") -> dict[int, np.ndarray]:
+    """{evaluation step: every state visited by that evaluation's episodes, flattened}; ``what`` = "actions" or
+    "h_norms": the executed actions or the norms of h' instead (runs that saved them), or {} for a run without."""
     per_step = defaultdict(list)
+    pattern = re.compile(r"step(\d+)_episode\d+" + (f"_{what}" if what else ""))
     with np.load(path) as data:
         for key in data.files:
-            step = int(re.match(r"step(\d+)_episode\d+", key).group(1))
-            per_step[step].append(data[key].reshape(-1))
+            if match := pattern.fullmatch(key):
+                per_step[int(match.group(1))].append(data[key].reshape(-1))
     return {step: np.concatenate(parts) for step, parts in sorted(per_step.items())}
 
 

@@ -1,5 +1,6 @@
 import ast
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -58,6 +59,11 @@ def scalars(run_dir):
 
 def read_eval_csv(run_dir):
     return (run_dir / "eval.csv").read_text()
+
+
+def episode_states(npz):
+    """{key: states} of the episodes of an eval_states.npz, without their actions and h' norms."""
+    return {k: npz[k] for k in npz.files if re.fullmatch(r"step\d+_episode\d+", k)}
 
 
 class NaNRewardEnv(gym.Env):

@@ -8,6 +8,7 @@ import torch
 
 from envs import value_curve
 from experiments import case_study, common, plot_case_study
+from tests.conftest import episode_states
 
 FILES_WRITTEN = ["authors_curves.png", "eval_returns.png", "results.md", "state_distribution_bias.png",
                  "state_distribution_non-bias.png", "value_curves.png"]
@@ -55,9 +56,9 @@ def test_tiny_case_study_records_and_plots_every_file(tmp_path):
             # the curve of the last evaluation is the end-of-training curve of the saved model
             assert every["steps"].tolist() == [300, 600] and every["raw"].shape == (2, 601)
             np.testing.assert_allclose(every["raw"][-1], v["raw"], rtol=1e-6)
-        states = np.load(folder / "eval_states.npz")
-        assert sorted({k.split("_")[0] for k in states.files}) == ["step300", "step600"]
-        assert len(states.files) == 20  # 10 episodes at each of 2 evaluations
+        states = episode_states(np.load(folder / "eval_states.npz"))
+        assert sorted({k.split("_")[0] for k in states}) == ["step300", "step600"]
+        assert len(states) == 20  # 10 episodes at each of 2 evaluations
         assert json.loads((folder / "done.json").read_text())["seed"] == 1
     # a repeated command runs nothing again
     stamp = (results / folders[0] / "done.json").stat().st_mtime_ns

@@ -15,6 +15,7 @@ from tests.conftest import (
     ROOT,
     CommandLine,
     NaNRewardEnv,
+    episode_states,
     field_docstrings,
     load_script,
     read_eval_csv,
@@ -327,7 +328,7 @@ def test_bias_scheme_and_time_limits(sac, tmp_path, truncation_as_terminal):
     assert torch.equal(data["dones"].flatten(), expected)
     assert scalars(run)["charts/episodic_length"] == [100.0]
     states = np.load(run / "eval_states.npz")
-    starts = [states[k][0, 0] for k in states.files]
+    starts = [x[0, 0] for x in episode_states(states).values()]
     assert len(starts) == 6 and (min(starts) < 200 or max(starts) > 260)  # evaluation from U(0, 600)
 
 

@@ -254,3 +254,25 @@ def test_a_run_that_stops_on_a_non_finite_loss_is_a_result_not_a_failure(tmp_pat
     failing = tmp_path / "MultiNormEnv-v0__sac-raw__seed3"
     assert common.run_one(failing, ["-c", "import sys; sys.exit(1)"], {"x": 1}) == (failing, 1)
     assert not common.is_done(failing, {"x": 1})
+
+
+def test_done_json_records_where_the_run_came_from(tmp_path):
+    import importlib.metadata
+    import subprocess
+
+    from experiments import common
+
+    folder = tmp_path / "MultiNormEnv-v0__td3-plain__seed1"
+    assert common.run_one(folder, ["-c", "pass"], {"x": 1}) == (folder, 0)
+    origin = json.loads((folder / "done.json").read_text())["provenance"]
+    head = subprocess.run(["git", "-C", str(common.ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
+    assert origin["commit"] == (head.stdout.strip() if head.returncode == 0 else None)
+    assert origin["clean"] in (True, False, None) and origin["cpu"]
+    for package in ("torch", "gymnasium", "mujoco", "numpy"):
+        assert origin[package] == importlib.metadata.version(package)
+    # provenance is not part of a run's identity: a run finished on another machine or revision still counts
+    done = json.loads((folder / "done.json").read_text())
+    (folder / "done.json").write_text(json.dumps({**done, "provenance": {"commit": "0" * 40, "cpu": "other"}}))
+    assert common.is_done(folder, {"x": 1})
+    # a copy of the code outside git says so rather than failing
+    assert common.code_revision(tmp_path) == {"commit": None, "clean": None}

@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 import torch
 
-from tests.conftest import ROOT, NaNRewardEnv, field_docstrings, read_eval_csv, run_dir_of, scalars
+from tests.conftest import (
+    ROOT,
+    NaNRewardEnv,
+    episode_states,
+    field_docstrings,
+    read_eval_csv,
+    run_dir_of,
+    scalars,
+)
 
 SCRIPT = ROOT / "cleanrl_alh" / "td3_alh.py"
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -74,7 +82,7 @@ def test_bias_scheme_trains_from_200_260_with_zero_warmup_and_evaluates_from_0_6
     td3.main(args)
     run = run_dir_of(tmp_path)
     states = np.load(run / "eval_states.npz")
-    starts = [states[k][0, 0] for k in states.files]
+    starts = [x[0, 0] for x in episode_states(states).values()]
     assert len(starts) == 6 and (min(starts) < 200 or max(starts) > 260)  # evaluation from U(0, 600)
     tags = scalars(run)
     # warm-up actions are zero: every training episode stays at its start in [200, 260] for 100 steps
