@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -39,6 +40,9 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
       the live h_0 (ALH-g data collection and the ``no-adaptation`` ablation).
     * The observation space is ``Box(float32)`` of size |s| + d_H; the raw observation is the
       first |s| entries and is also kept as ``raw_observation``.
+    * ``hypothesis_input``: a map applied to s before it enters M's tuple, for an agent whose M reads
+      other states than the wrapped env gives (e.g. raw states under a scaling wrapper); default: s as
+      it is. It must be picklable for checkpoints of the env (a plain function or object, no lambda).
 
     The wrapper shares ``model`` with the agent, so it must run in the agent's process: use it
     directly or inside ``gym.vector.SyncVectorEnv`` (each sub-env keeps and resets its own h'),
@@ -61,7 +65,10 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
 
     reset_hypothesis = True  # class default: wrappers pickled into checkpoints before this option had none
 
-    def __init__(self, env: gym.Env, model: HypothesisModel, adaptive: bool = True, reset_hypothesis: bool = True):
+    hypothesis_input = None  # class default, as reset_hypothesis
+
+    def __init__(self, env: gym.Env, model: HypothesisModel, adaptive: bool = True, reset_hypothesis: bool = True,
+                 hypothesis_input: Callable[[np.ndarray], np.ndarray] | None = None):
         if isinstance(env, gym.vector.VectorEnv):
             raise TypeError(
                 "HypothesisObservationWrapper wraps a single env: wrap each sub-env inside "
@@ -74,7 +81,7 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
                 "gym.vector.SyncVectorEnv so that every sub-env shares the live model."
             )
         gym.utils.RecordConstructorArgs.__init__(self, model=model, adaptive=adaptive,
-                                                 reset_hypothesis=reset_hypothesis)
+                                                 reset_hypothesis=reset_hypothesis, hypothesis_input=hypothesis_input)
         super().__init__(env)
         space = env.observation_space
         if not (isinstance(space, spaces.Box) and len(space.shape) == 1):
@@ -89,6 +96,7 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
         self.model = model
         self.adaptive = adaptive
         self.reset_hypothesis = reset_hypothesis
+        self.hypothesis_input = hypothesis_input
         self.obs_dim = space.shape[0]
         inf = np.full(model.hypothesis_dim, np.inf, dtype=np.float32)
         self.observation_space = spaces.Box(
@@ -129,6 +137,8 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
     def step(self, action):
         self._check_model()
         previous = self.raw_observation
+        if self.hypothesis_input is not None:
+            previous = self.hypothesis_input(previous)
         raw, reward, terminated, truncated, info = self.env.step(action)
         if self.adaptive:
             model = self.model

@@ -209,6 +209,34 @@ def obs_scaling(space: gym.spaces.Box, enabled: bool) -> BoundedObsScaling | Non
     return BoundedObsScaling(space)
 
 
+class HypothesisInput:
+    """The map from the states the actor and critics see to the states the hypothesis model reads, where the two
+    differ (--hypothesis-input-scale): ``to_raw``: the networks see ``scaling``'s scaled states and M the raw ones
+    (``scaling.raw``, equal to the env's raw state up to a float32 rounding); else the networks see raw states
+    and M ``scaling``'s scaled ones (exactly those of --scale-bounded-obs). Takes numpy arrays (the adaptive
+    wrapper's tuples) and torch tensors (replay batches, on their own device), in float32."""
+
+    def __init__(self, scaling: BoundedObsScaling, to_raw: bool):
+        self.scaling, self.to_raw = scaling, to_raw
+
+    def __call__(self, s):
+        if not isinstance(s, torch.Tensor):
+            return self.scaling.raw(s) if self.to_raw else self.scaling(s)
+        centre, half_range = (torch.as_tensor(x, device=s.device)
+                              for x in (self.scaling.centre, self.scaling.half_range))
+        return s * half_range + centre if self.to_raw else (s - centre) / half_range
+
+
+def hypothesis_input(space: gym.spaces.Box, scale_bounded_obs: bool, choice: str) -> HypothesisInput | None:
+    """The map of --hypothesis-input-scale ``choice`` ("same", "raw" or "scaled") for networks that see
+    ``space``'s states scaled or not (``scale_bounded_obs``), or None where M reads what the networks see (the
+    default, and every choice on a space without a dimension with both bounds finite, as MuJoCo's)."""
+    scaling = obs_scaling(space, True)
+    if choice == "same" or scaling is None or (choice == "scaled") == scale_bounded_obs:
+        return None
+    return HypothesisInput(scaling, to_raw=scale_bounded_obs)
+
+
 def save_atomically(obj, path: str) -> None:
     """Write to a temporary file in the same folder, then rename: a crash never leaves half a file.
     ``obj`` is bytes (written as they are) or anything ``torch.save`` takes. The file gets an ordinary

@@ -28,6 +28,7 @@ from cleanrl_alh.run_files import (
     check_same_flags,
     env_spec,
     flag,
+    hypothesis_input,
     is_multinorm,
     load_checkpoint,
     load_weights,
@@ -105,11 +106,15 @@ class Args:
     """width of the two hidden layers of the actor and the soft Q networks (the authors' case study: 64)"""
     scale_bounded_obs: bool = True
     """map each observation dimension whose Box has both bounds finite onto [-1, 1] before anything sees it
-    (replay buffer, actor, soft Q networks and the hypothesis model: docs/design.md); dimensions without them,
-    all of MuJoCo's, pass unchanged; saved evaluation states and value curves stay in raw states. Off: raw
-    states, as CleanRL's SAC. Why on: on MultiNormEnv (s in [0, 600]) the tanh-bounded log-std head of a fresh
-    actor saturates at -5 or 2 for most states, where it has no gradient, and at -5 the autotuned alpha grows
-    without bound"""
+    (replay buffer, actor, soft Q networks and, unless --hypothesis-input-scale says otherwise, the hypothesis
+    model); dimensions without them, all of MuJoCo's, pass unchanged; saved evaluation states and value curves
+    stay in raw states. Off: raw states, as CleanRL's SAC. Why on: on MultiNormEnv (s in [0, 600]) the
+    tanh-bounded log-std head of a fresh actor saturates at -5 or 2 for most states, where it has no gradient,
+    and at -5 the autotuned alpha grows without bound"""
+    hypothesis_input_scale: Literal["same", "raw", "scaled"] = "same"
+    """the states the hypothesis model reads (its weak-model updates, localized hypotheses and the adaptive h'):
+    'same' as the actor and soft Q networks (--scale-bounded-obs or not), or 'raw' or 'scaled' whatever they get
+    (dimensions without both bounds finite, all of MuJoCo's, are the same either way)"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -184,7 +189,7 @@ RUN_CONTROL_FIELDS = {"total_timesteps", "resume", "checkpoint_frequency", "trac
                       "log_frequency"}
 # ALH-only switches, refused beside --no-hypothesis (the sizes and rates of the hypothesis model are not: a grid may
 # pass one set of them to every agent, and a plain agent builds no model to use them)
-ALH_SWITCHES = ["adaptive", "detach", "localization", "adaptation", "authors_rollout"]
+ALH_SWITCHES = ["adaptive", "detach", "localization", "adaptation", "authors_rollout", "hypothesis_input_scale"]
 
 
 # Every numeric flag and what it must be, checked before anything is built (a test walks them all).
@@ -252,7 +257,7 @@ def mini_batch_size(args: Args) -> int:
 
 
 def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
-             reset_hypothesis=True, scaling=None):
+             reset_hypothesis=True, scaling=None, hypothesis_input=None):
     def thunk():
         kwargs = dict(env_kwargs or {})
         if capture_video and idx == 0:
@@ -264,7 +269,8 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
         env = gym.wrappers.RecordEpisodeStatistics(env)
         if model is not None:
-            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis)
+            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis,
+                                               hypothesis_input=hypothesis_input)
         env.action_space.seed(seed)
         return env
 
@@ -393,14 +399,15 @@ class ReplayBuffer:
             self.data[name][: self.size] = tensor.to(self.data[name].device)
 
 
-def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None):
+def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None, hypothesis_input=None):
     """Deterministic episodes (tanh of the policy's mean) from a fresh env; h' starts at the live h_0 in every
     episode (in the first one only with --authors-rollout) and adapts after each step unless --no-adaptation.
     Returns (returns, episodes, last h'): with ``capture_states``, each episode's raw states, executed actions
     and (ALH) the norm of the h' each action was chosen with, else None per episode; ``scaling``: the run's
-    --scale-bounded-obs map, or None."""
+    --scale-bounded-obs map, or None; ``hypothesis_input``: the map to M's states (--hypothesis-input-scale),
+    or None."""
     env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,
-                   reset_hypothesis=not args.authors_rollout, scaling=scaling)()
+                   reset_hypothesis=not args.authors_rollout, scaling=scaling, hypothesis_input=hypothesis_input)()
     raw = (lambda x: x) if scaling is None else scaling.raw
     obs_dim = env.unwrapped.observation_space.shape[0]
     # Under the bias scheme only training starts in U(200, 260); evaluation starts from U(0, 600).
@@ -488,6 +495,7 @@ def main(args: Args):
     env_kwargs = {"init_range": (200.0, 260.0)} if args.bias_scheme else {}
     obs_space, action_space = check_env_spaces(args.env_id, env_kwargs)
     obs_dim, scaling = obs_space.shape[0], obs_scaling(obs_space, args.scale_bounded_obs)
+    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale)
 
     if args.track:
         try:
@@ -520,7 +528,7 @@ def main(args: Args):
     # observation of an episode arrives in infos["final_obs"].
     envs = gym.vector.SyncVectorEnv(
         [make_env(args.env_id, args.seed, 0, args.capture_video, run_dir, model, args.adaptive, env_kwargs,
-                  scaling=scaling)],
+                  scaling=scaling, hypothesis_input=hyp_input)],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
 
@@ -641,10 +649,11 @@ def main(args: Args):
             s, a, r = data["obs"], data["actions"], data["rewards"]
             h = None
             if model is not None:
+                s_m = s if hyp_input is None else hyp_input(s)  # the states M reads (--hypothesis-input-scale)
                 if global_step % args.delta_mem == 0:
-                    hyp_losses = model.weak_model_update(s, a, r)
+                    hyp_losses = model.weak_model_update(s_m, a, r)
                 indices = model.localization_indices(args.batch_size, b_mini)
-                h = model.localized(s, a, r, b_mini, indices, detach=args.detach, localization=args.localization)
+                h = model.localized(s_m, a, r, b_mini, indices, detach=args.detach, localization=args.localization)
             # the same h'_i serves s_i and s'_i
             next_q_value = soft_q_target(data, None if h is None else h.detach(), actor, qf1_target, qf2_target,
                                          alpha, args.gamma)
@@ -667,7 +676,7 @@ def main(args: Args):
                 for _ in range(args.policy_frequency):  # compensate for the delay by doing 'policy_frequency' steps
                     if model is not None and not args.detach:
                         # the last step changed M in place: rebuild h' (same multisets) for this actor step
-                        h = model.localized(s, a, r, b_mini, indices, detach=False, localization=args.localization)
+                        h = model.localized(s_m, a, r, b_mini, indices, detach=False, localization=args.localization)
                     actor_loss = policy_loss(actor, qf1, qf2, s, h, alpha)
                     actor_optimizer.zero_grad()
                     actor_loss.backward()
@@ -709,7 +718,7 @@ def main(args: Args):
         if (global_step + 1) % args.eval_frequency == 0:
             step = global_step + 1
             returns, states, last_h = evaluate(actor, model, args, device, args.seed + 100_000 + step,
-                                               args.save_eval_states, scaling)
+                                               args.save_eval_states, scaling, hyp_input)
             if last_h is not None:  # a tensor: the saved model holds tensors only (weights_only=True loads it)
                 last_eval_h = torch.as_tensor(last_h)
             eval_rows.append({"step": step, "returns": returns})
@@ -765,7 +774,9 @@ def evaluate_checkpoint(args: Args):
                                 hidden_dim=saved.hypothesis_hidden_dim).to(device)
     load_weights(args.evaluate_checkpoint, "sac_alh", ckpt, {"actor": actor, "hypothesis_model": model})
     returns, _, _ = evaluate(actor, model, saved, device, args.seed + 200_000,
-                             scaling=obs_scaling(obs_space, saved.scale_bounded_obs))
+                             scaling=obs_scaling(obs_space, saved.scale_bounded_obs),
+                             hypothesis_input=hypothesis_input(obs_space, saved.scale_bounded_obs,
+                                                               saved.hypothesis_input_scale))
     mode = "no hypothesis" if model is None else ("adaptive h'" if saved.adaptation else "fixed h_0")
     print(f"{args.evaluate_checkpoint}: {saved.env_id}, {len(returns)} episodes, {mode}: "
           f"mean return {np.mean(returns):.2f} +- {np.std(returns):.2f}")

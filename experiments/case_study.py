@@ -3,8 +3,10 @@ the non-bias and the bias scheme, each run one process of td3_alh.py; on request
 (agents sac, sac-alh-g, sac-alh-a: sac_alh.py with --no-hypothesis, the default, --adaptive), and each
 agent at the input scale its script does not default to: td3-scaled, alh-g-scaled and alh-a-scaled run
 td3_alh.py with --scale-bounded-obs (s mapped onto [-1, 1]), sac-raw, sac-alh-g-raw and sac-alh-a-raw run
-sac_alh.py with --no-scale-bounded-obs (raw s); the agent's name is in its run folder and done.json, the
-flag in its argv.
+sac_alh.py with --no-scale-bounded-obs (raw s); alh-g-scaled-m-raw, alh-a-scaled-m-raw and alh-a-m-scaled are
+alh-g-scaled, alh-a-scaled and alh-a with the hypothesis model on the other states than the networks
+(--hypothesis-input-scale); alh-g-no-localization-no-adaptation[-scaled] and alh-a-no-adaptation[-scaled] are
+controls with those ablation flags. The agent's name is in its run folder and done.json, its flags in its argv.
 
     python experiments/case_study.py                  # the default budget: 5 seeds, 50k steps
     python experiments/case_study.py --seeds 10 --total-timesteps 100000 --results DIR
@@ -64,13 +66,28 @@ OTHER_SCALE = {"td3": ("scaled", "--scale-bounded-obs"), "sac": ("raw", "--no-sc
 AGENTS = {f"{agent}-{OTHER_SCALE[base][0]}" if other else agent: [*flags, OTHER_SCALE[base][1]] if other else flags
           for base in OTHER_SCALE for other in (False, True)
           for agent, flags in BASE_AGENTS.items() if base_agent(agent) == base}
+# The hypothesis model's input as a choice of its own (--hypothesis-input-scale): each agent is the one named first,
+# with M reading the other states than its networks do ("-m-raw": M on raw states, "-m-scaled": on scaled ones).
+M_INPUT_AGENTS = {"alh-g-scaled-m-raw": ("alh-g-scaled", "raw"), "alh-a-scaled-m-raw": ("alh-a-scaled", "raw"),
+                  "alh-a-m-scaled": ("alh-a", "scaled")}
+_td3_agents = [a for a in AGENTS if base_agent(a) == "td3"]
+AGENTS = {**{a: AGENTS[a] for a in _td3_agents},
+          **{name: [*AGENTS[of], "--hypothesis-input-scale", m] for name, (of, m) in M_INPUT_AGENTS.items()},
+          **{a: flags for a, flags in AGENTS.items() if a not in _td3_agents}}
 
 
 def input_scale(agent: str) -> str:
-    """'raw' or 'scaled': the states an agent's networks and hypothesis model saw."""
+    """'raw' or 'scaled': the states an agent's networks saw (and its hypothesis model, but for M_INPUT_AGENTS)."""
+    if agent in M_INPUT_AGENTS:
+        return input_scale(M_INPUT_AGENTS[agent][0])
     base = base_agent(agent)
     other = OTHER_SCALE[base][0]
     return other if agent.endswith(f"-{other}") else DEFAULT_SCALE[base]
+
+
+def hypothesis_input_scale(agent: str) -> str:
+    """'raw' or 'scaled': the states an agent's hypothesis model read."""
+    return M_INPUT_AGENTS[agent][1] if agent in M_INPUT_AGENTS else input_scale(agent)
 
 
 def plain_agent(agent: str) -> str:

@@ -1,5 +1,6 @@
 """The benchmark scripts run and print their tables (tiny sizes; no timing is asserted)."""
 
+import importlib.util
 import subprocess
 import sys
 
@@ -69,3 +70,20 @@ def test_compile_benchmark_compares_with_eager():
     cells = [c.strip() for c in row.split("|")[1:-1]]
     assert float(cells[1]) > 0 and float(cells[2]) > 0 and cells[3].endswith("x")
     assert float(cells[5]) < 1e-3  # the same update: the weights stay close
+
+
+def test_same_numbers_tells_identical_runs_from_different_ones(tmp_path):
+    """benchmarks/same_numbers.py's comparison, on runs of this checkout: one seed twice, then another seed."""
+    spec = importlib.util.spec_from_file_location("same_numbers", ROOT / "benchmarks" / "same_numbers.py")
+    same_numbers = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(same_numbers)
+
+    (name, script, flags), *_ = same_numbers.runs(["td3_alh"])
+    flags = [*flags, "--total-timesteps", "350", "--eval-frequency", "350"]
+    other_seed = [*flags, "--seed", "4"]
+    for folder, run_flags in (("a", flags), ("b", flags), ("c", other_seed)):
+        same_numbers.run_all(ROOT, tmp_path / folder, [(name, script, run_flags)], tmp_path)
+    assert same_numbers.differences(tmp_path / "a" / name, tmp_path / "b" / name) == []
+    diffs = same_numbers.differences(tmp_path / "a" / name, tmp_path / "c" / name)
+    assert "eval.csv" in diffs and any(d.startswith("model file: actor") for d in diffs)
+    assert "flag seed: 3 and 4" in diffs
