@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import operator
+import os
 from typing import Any
 
 import gymnasium as gym
@@ -141,6 +142,8 @@ class HypothesisModel(nn.Module):
         self.optimizer = _adam(list(self.encoder.parameters()) + list(self.denoiser.parameters()),
                                learning_rate, fused)
         self.h0_optimizer = _adam([self.h0], h0_learning_rate, fused)
+        # A copy in another process (an AsyncVectorEnv worker's) never sees training: the wrapper checks this.
+        self.process_id = os.getpid()
 
     @classmethod
     def for_env(cls, env: gym.Env | gym.vector.VectorEnv, **kwargs: Any) -> HypothesisModel:
@@ -359,26 +362,22 @@ class HypothesisModel(nn.Module):
 
     # ----------------------------------------------------------------------------------------
     # Checkpointing
-    def state_dict(self, *args, **kwargs) -> dict[str, Any]:
-        """Parameters (M, phi, h_0) and both optimisers' state: all that training resumes from.
+    def optimizer_state_dict(self) -> dict[str, Any]:
+        """The states of both optimisers (M and phi's, h_0's): with ``state_dict`` (the parameters), all that
+        training resumes from."""
+        return {"optimizer": self.optimizer.state_dict(), "h0_optimizer": self.h0_optimizer.state_dict()}
 
-        Called by a parent module's ``state_dict`` (with a prefix or destination), it returns the
-        parameters only, as any submodule does.
-        """
-        if args or kwargs:
-            return super().state_dict(*args, **kwargs)
-        return {
-            "parameters": super().state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "h0_optimizer": self.h0_optimizer.state_dict(),
-        }
+    def load_optimizer_state_dict(self, state: dict[str, Any]) -> None:
+        """Inverse of ``optimizer_state_dict``."""
+        # deep copies: Adam would otherwise share its moment tensors with the source in memory
+        self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
+        self.h0_optimizer.load_state_dict(copy.deepcopy(state["h0_optimizer"]))
 
     def load_state_dict(self, state_dict: dict[str, Any], strict: bool = True, assign: bool = False):
-        """Inverse of ``state_dict``; also accepts a parameters-only dict (optimisers untouched)."""
+        """torch's ``load_state_dict``; it also takes the layout of files written before ``state_dict`` kept torch's
+        contract ({"parameters", "optimizer", "h0_optimizer"}), whose optimiser states it loads too."""
         if "parameters" not in state_dict:
             return super().load_state_dict(state_dict, strict=strict, assign=assign)
         result = super().load_state_dict(state_dict["parameters"], strict=strict, assign=assign)
-        # deep copies: Adam would otherwise share its moment tensors with the source in memory
-        self.optimizer.load_state_dict(copy.deepcopy(state_dict["optimizer"]))
-        self.h0_optimizer.load_state_dict(copy.deepcopy(state_dict["h0_optimizer"]))
+        self.load_optimizer_state_dict(state_dict)
         return result

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import multiprocessing
-import sys
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -15,20 +14,6 @@ from gymnasium import spaces
 from alh_wrappers.model import HypothesisModel
 
 
-def _built_for_async_vector_env() -> bool:
-    """True in an AsyncVectorEnv worker, or while AsyncVectorEnv.__init__ builds its probe env in
-    this process (caught there, the user gets the error in the main process, not a dead pipe)."""
-    if multiprocessing.current_process().name.startswith("Worker<AsyncVectorEnv"):
-        return True
-    init_code = gym.vector.AsyncVectorEnv.__init__.__code__
-    frame = sys._getframe(1)
-    while frame is not None:
-        if frame.f_code is init_code:
-            return True
-        frame = frame.f_back
-    return False
-
-
 class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Observations become [s, h'] with h' the current hypothesis (Algorithm 1).
 
@@ -36,18 +21,25 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
       ``reset_hypothesis=False`` does that on the first reset only and then carries h' over from
       one episode to the next, as the authors' evaluation did (a quirk, not Algorithm 1).
     * ``adaptive=True``: after each step, h' = normalize(h' + M({(s, a, r)})) with the previous
-      raw observation s, the executed action a and the reward r. ``adaptive=False``: h' stays
+      observation s, the executed action a and the reward r. ``adaptive=False``: h' stays
       the live h_0 (ALH-g data collection and the ``no-adaptation`` ablation).
-    * The observation space is ``Box(float32)`` of size |s| + d_H; the raw observation is the
-      first |s| entries and is also kept as ``raw_observation``.
+    * The observation space is ``Box(float32)`` of size |s| + d_H: the wrapped env's observation s
+      (``state_dim`` = |s| entries, kept as ``state``), then h'. ``split(obs)`` gives (s, h') of
+      one observation or a batch.
     * ``hypothesis_input``: a map applied to s before it enters M's tuple, for an agent whose M reads
       other states than the wrapped env gives (e.g. raw states under a scaling wrapper); default: s as
       it is. It must be picklable for checkpoints of the env (a plain function or object, no lambda).
 
-    The wrapper shares ``model`` with the agent, so it must run in the agent's process: use it
-    directly or inside ``gym.vector.SyncVectorEnv`` (each sub-env keeps and resets its own h'),
-    never inside ``AsyncVectorEnv``, whose workers would each hold a stale copy of the model.
-    A pickled wrapper drops the model; give it back with ``set_model`` after unpickling.
+    ``adaptive`` defaults to True, ALH's inference-time behaviour (Algorithm 1's adaptive rollout,
+    which every evaluation of the agent scripts uses); the scripts' default agent, ALH-g, collects
+    its training data with ``adaptive=False`` and ``--adaptive`` (ALH-a) with True (docs/plugin.md).
+
+    The wrapper shares ``model`` with the agent, so it must run in the process that made the model:
+    use it directly or inside ``gym.vector.SyncVectorEnv`` (each sub-env keeps and resets its own
+    h'), never inside ``AsyncVectorEnv``, whose workers would each hold a copy that training never
+    updates: reset and step refuse a model made in another process, and AsyncVectorEnv raises
+    that error in the main process. A pickled wrapper drops the model; give it back with
+    ``set_model`` after unpickling.
 
     Example:
         >>> import gymnasium as gym, envs
@@ -74,12 +66,6 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
                 "HypothesisObservationWrapper wraps a single env: wrap each sub-env inside "
                 "gym.vector.SyncVectorEnv([...]) instead of the vector env."
             )
-        if _built_for_async_vector_env():
-            raise RuntimeError(
-                "HypothesisObservationWrapper cannot run in an AsyncVectorEnv: its worker processes would "
-                "hold stale copies of the hypothesis model; use "
-                "gym.vector.SyncVectorEnv so that every sub-env shares the live model."
-            )
         gym.utils.RecordConstructorArgs.__init__(self, model=model, adaptive=adaptive,
                                                  reset_hypothesis=reset_hypothesis, hypothesis_input=hypothesis_input)
         super().__init__(env)
@@ -97,7 +83,7 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
         self.adaptive = adaptive
         self.reset_hypothesis = reset_hypothesis
         self.hypothesis_input = hypothesis_input
-        self.obs_dim = space.shape[0]
+        self.state_dim = space.shape[0]
         inf = np.full(model.hypothesis_dim, np.inf, dtype=np.float32)
         self.observation_space = spaces.Box(
             low=np.concatenate([space.low.astype(np.float32), -inf]),
@@ -105,11 +91,23 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
             dtype=np.float32,
         )
         self.hypothesis: torch.Tensor | None = None
-        self.raw_observation: np.ndarray | None = None
+        self.state: np.ndarray | None = None
+
+    def split(self, obs: Any) -> tuple[Any, Any]:
+        """(s, h') of observations [s, h'] of this wrapper: one (|s| + d_H,) or a batch (..., |s| + d_H), numpy or
+        torch; both are views of ``obs``."""
+        return obs[..., : self.state_dim], obs[..., self.state_dim :]
 
     def set_model(self, model: HypothesisModel) -> None:
         """Attach the live model again (after unpickling, e.g. when resuming a checkpoint)."""
         self.model = model
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # wrappers pickled into checkpoints before the attributes had these names
+        for old, new in (("obs_dim", "state_dim"), ("raw_observation", "state")):
+            if old in state:
+                state[new] = state.pop(old)
+        self.__dict__.update(state)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -118,28 +116,32 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
         state["_saved_kwargs"] = {**state["_saved_kwargs"], "model": None}
         return state
 
-    def _augment(self, raw: np.ndarray) -> np.ndarray:
-        self.raw_observation = raw
+    def _augment(self, state: np.ndarray) -> np.ndarray:
+        self.state = state
         h = self.hypothesis.detach().cpu().numpy()
-        return np.concatenate([np.asarray(raw, dtype=np.float32), h.astype(np.float32)])
+        return np.concatenate([np.asarray(state, dtype=np.float32), h.astype(np.float32)])
 
     def _check_model(self) -> None:
         if self.model is None:
             raise RuntimeError("this unpickled HypothesisObservationWrapper has no model: call set_model(model).")
+        if getattr(self.model, "process_id", os.getpid()) != os.getpid():
+            raise RuntimeError(
+                "HypothesisObservationWrapper cannot run in another process than its hypothesis model's (an "
+                "AsyncVectorEnv worker, say): that copy of the model would never see training; use "
+                "gym.vector.SyncVectorEnv so that every sub-env shares the live model."
+            )
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         self._check_model()
-        raw, info = self.env.reset(seed=seed, options=options)
+        state, info = self.env.reset(seed=seed, options=options)
         if self.reset_hypothesis or self.hypothesis is None:
             self.hypothesis = self.model.h0.detach().clone()
-        return self._augment(raw), info
+        return self._augment(state), info
 
     def step(self, action):
         self._check_model()
-        previous = self.raw_observation
-        if self.hypothesis_input is not None:
-            previous = self.hypothesis_input(previous)
-        raw, reward, terminated, truncated, info = self.env.step(action)
+        previous = self.state if self.hypothesis_input is None else self.hypothesis_input(self.state)
+        state, reward, terminated, truncated, info = self.env.step(action)
         if self.adaptive:
             model = self.model
             device = model.h0.device
@@ -153,4 +155,4 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
                 self.hypothesis = model.incremental(self.hypothesis, x)
         else:
             self.hypothesis = self.model.h0.detach().clone()
-        return self._augment(raw), reward, terminated, truncated, info
+        return self._augment(state), reward, terminated, truncated, info

@@ -114,11 +114,19 @@ def compare(value_a, value_b, where: str) -> list[str]:
     return [] if value_a == value_b else [f"{where}: {value_a!r} and {value_b!r}"]
 
 
+def parameters_only(saved: dict) -> dict:
+    """A model file with the hypothesis model's parameters alone: files written before HypothesisModel.state_dict kept
+    torch's contract nest them under "parameters", beside the optimisers' states, which no evaluation reads."""
+    model = saved.get("hypothesis_model")
+    return {**saved, "hypothesis_model": model["parameters"]} if isinstance(model, dict) and "parameters" in model \
+        else saved
+
+
 def differences(folder_a: Path, folder_b: Path) -> list[str]:
     (run_a,), (run_b,) = ([p for p in f.iterdir() if p.is_dir()] for f in (folder_a, folder_b))
     diffs = [] if (run_a / "eval.csv").read_bytes() == (run_b / "eval.csv").read_bytes() else ["eval.csv"]
     (file_a,), (file_b,) = (list(r.glob("*.cleanrl_model")) for r in (run_a, run_b))
-    saved_a, saved_b = (torch.load(f, map_location="cpu", weights_only=True) for f in (file_a, file_b))
+    saved_a, saved_b = (parameters_only(torch.load(f, map_location="cpu", weights_only=True)) for f in (file_a, file_b))
     for key in sorted(set(saved_a) | set(saved_b)):
         if key in NOT_NUMBERS:
             continue

@@ -1,13 +1,12 @@
 # TD3 augmented with hypotheses (ALH, "Augmenting Decision with Hypothesis in RL", ICML 2024),
 # in the style of CleanRL's td3_continuous_action.py. ALH-g: --hypothesis (default);
 # ALH-a: --adaptive; plain TD3 from the same code: --no-hypothesis.
-# Everything about hypotheses lives in alh_wrappers; everything about the agent lives here.
-import math
+# Everything about hypotheses lives in alh_wrappers, the run plumbing (checks, run folder, outputs, checkpoints,
+# replay buffer, evaluation episodes) in cleanrl_alh/run_plumbing.py; the algorithm lives here.
 import os
 import random
-import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Literal
 
 import gymnasium as gym
@@ -15,38 +14,28 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-from tqdm import tqdm
 
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
-from cleanrl_alh.run_files import (
-    NUMPY_SEED,
-    ConfigError,
-    check_alh_only,
-    check_budget,
+from cleanrl_alh.run_plumbing import (
+    ONLINE_RULES,
+    ReplayBuffer,
+    Run,
+    bias_scheme_kwargs,
+    check_env_spaces,
     check_finite,
-    check_ranges,
-    check_same_flags,
-    env_spec,
-    flag,
+    check_online_args,
+    evaluate_actor,
+    evaluate_model_file,
+    hypothesis_checkpoint,
     hypothesis_input,
-    is_multinorm,
-    load_checkpoint,
-    load_weights,
-    multinorm_value_curve,
+    mini_batch_size,
     non_negative,
     obs_scaling,
-    open_writer,
-    parse_command_line,
     positive,
-    restore_envs,
-    rng_state,
-    save_atomically,
-    saved_args,
-    set_rng_state,
+    run_command_line,
     snapshot_envs,
-    write_eval_csv,
-    write_eval_states,
-    write_value_curves,
+    training_device,
+    value_reader,
 )
 
 
@@ -175,76 +164,19 @@ class Args:
     """show a progress bar with steps, SPS and the latest evaluation return"""
 
 
-# Flags that may differ between a checkpoint and the run that resumes it: run control, and outputs that change
-# no number of the run (evaluation draws no random numbers; value curves only read the critics).
-RUN_CONTROL_FIELDS = {"total_timesteps", "resume", "checkpoint_frequency", "track", "wandb_project_name",
-                      "wandb_entity", "progress", "evaluate_checkpoint", "torch_threads", "cuda", "runs_dir",
-                      "exp_name", "save_model", "save_eval_states", "save_value_curves", "eval_episodes",
-                      "log_frequency"}
-# ALH-only switches, refused beside --no-hypothesis (the sizes and rates of the hypothesis model are not: a grid may
-# pass one set of them to every agent, and a plain agent builds no model to use them)
-ALH_SWITCHES = ["adaptive", "detach", "localization", "adaptation", "authors_rollout", "hypothesis_input_scale"]
-
-
 # Every numeric flag and what it must be, checked before anything is built (a test walks them all).
 NUMERIC_RULES = {
-    "seed": NUMPY_SEED,
-    "total_timesteps": (positive, "positive"),
+    **ONLINE_RULES,
     "learning_rate": (positive, "positive"),
-    "buffer_size": (positive, "positive"),
-    "gamma": (lambda x: 0 <= x <= 1, "in [0, 1]"),
-    "tau": (lambda x: 0 < x <= 1, "in (0, 1]"),
-    "batch_size": (positive, "positive"),
     "policy_noise": (non_negative, "non-negative"),
     "exploration_noise": (non_negative, "non-negative"),
-    "learning_starts": (non_negative, "non-negative"),
     "policy_frequency": (positive, "positive"),
     "noise_clip": (non_negative, "non-negative"),
-    "hidden_dim": (positive, "positive"),
-    "hypothesis_dim": (positive, "positive"),
-    "hypothesis_hidden_dim": (positive, "positive"),
-    "hypothesis_learning_rate": (positive, "positive"),
-    "h0_learning_rate": (positive, "positive"),
-    "delta_mem": (positive, "positive"),
-    "mini_batch_size": (positive, "positive"),
-    "sigma": (lambda x: math.isfinite(x) and x >= 0, "a finite non-negative number"),
-    "hypothesis_noise_scale": (lambda x: math.isfinite(x) and x >= 0, "a finite non-negative number"),
-    "eval_frequency": (positive, "positive"),
-    "eval_episodes": (positive, "positive"),
-    "log_frequency": (positive, "positive"),
-    "checkpoint_frequency": (non_negative, "non-negative (0: no checkpoints)"),
-    "torch_threads": (non_negative, "non-negative (0: torch's default)"),
 }
 
 
 def check_args(args: Args) -> None:
-    check_ranges(args, NUMERIC_RULES)
-    check_alh_only(args, ALH_SWITCHES)
-    check_budget(args)
-    if args.learning_starts < args.batch_size:
-        raise ConfigError(f"--learning-starts ({args.learning_starts}) must be at least --batch-size "
-                          f"({args.batch_size}): the first update samples a full batch.")
-    if args.buffer_size < args.batch_size:
-        raise ConfigError(f"--buffer-size ({args.buffer_size}) must be at least --batch-size ({args.batch_size}).")
-    if args.hypothesis:
-        b_mini = mini_batch_size(args)
-        if not 1 <= b_mini <= args.batch_size:
-            raise ConfigError(f"--mini-batch-size must be in [1, --batch-size = {args.batch_size}], got {b_mini}.")
-        if args.batch_size < 3:
-            raise ConfigError("--batch-size must be at least 3 with hypotheses (the weak model splits the batch).")
-    env_spec(args.env_id)  # an unknown id, or a module:id whose module does not import: one sentence
-    for name in ("bias_scheme", "save_value_curves"):
-        if getattr(args, name) and not is_multinorm(args.env_id):
-            raise ConfigError(f"{flag(name)} only applies to MultiNormEnv-v0, not {args.env_id!r}.")
-    if args.capture_video:
-        try:
-            import moviepy  # noqa: F401
-        except ImportError:
-            raise ConfigError("--capture-video needs moviepy: pip install 'cleanrl-alh[video]'.") from None
-
-
-def mini_batch_size(args: Args) -> int:
-    return args.batch_size // 2 if args.mini_batch_size is None else args.mini_batch_size
+    check_online_args(args, NUMERIC_RULES)
 
 
 def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
@@ -254,7 +186,7 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
         if capture_video and idx == 0:
             kwargs["render_mode"] = "rgb_array"
         env = gym.make(env_id, **kwargs)
-        if scaling is not None:  # --scale-bounded-obs: buffer, networks and hypothesis model all see scaled states
+        if scaling is not None:  # --scale-bounded-obs: the buffer and the networks see scaled states
             env = scaling.wrap(env)
         if capture_video and idx == 0:
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
@@ -354,103 +286,18 @@ class Actor(nn.Module):
         return x * self.action_scale + self.action_bias
 
 
-class ReplayBuffer:
-    """Preallocated on the training device: adding and sampling never allocate on the host. It stores the
-    env's states without h' (scaled with --scale-bounded-obs); the hypotheses for training come from
-    localization. A row holds a whole transition, its fields side by side, so that adding is one write and
-    sampling one gather (the fields are views of it)."""
-
-    def __init__(self, capacity, obs_dim, action_dim, device):
-        self.capacity, self.pos, self.size = capacity, 0, 0
-        self.fields = {"obs": obs_dim, "actions": action_dim, "rewards": 1, "next_obs": obs_dim, "dones": 1}
-        self.columns, width = {}, 0
-        for name, dim in self.fields.items():
-            self.columns[name], width = slice(width, width + dim), width + dim
-        self.rows = torch.zeros((capacity, width), dtype=torch.float32, device=device)
-
-    def add(self, **rows):
-        n = len(rows["obs"])
-        idx = (self.pos + np.arange(n)) % self.capacity
-        row = np.concatenate([np.asarray(rows[name], np.float32).reshape(n, -1) for name in self.fields], axis=1)
-        self.rows[idx] = torch.as_tensor(row, device=self.rows.device)
-        self.pos = (self.pos + n) % self.capacity
-        self.size = min(self.size + n, self.capacity)
-
-    def sample(self, batch_size):
-        idx = torch.randint(self.size, (batch_size,), device=self.rows.device)
-        batch = self.rows[idx]
-        return {name: batch[:, columns] for name, columns in self.columns.items()}
-
-    def state_dict(self):
-        return {"pos": self.pos, "size": self.size,
-                # clone: a field's columns come out contiguous, without the rest of the preallocated rows
-                "data": {name: self.rows[: self.size, self.columns[name]].cpu().clone() for name in self.fields}}
-
-    def load_state_dict(self, state):
-        self.pos, self.size = state["pos"], state["size"]
-        for name, tensor in state["data"].items():
-            self.rows[: self.size, self.columns[name]] = tensor.to(self.rows.device)
-
-
 def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None, hypothesis_input=None):
-    """Deterministic episodes from a fresh env; h' starts at the live h_0 in every episode (in the first
-    one only with --authors-rollout) and adapts after each step unless --no-adaptation.
-    Returns (returns, episodes, last h'): with ``capture_states``, each episode's raw states, executed actions
-    and (ALH) the norm of the h' each action was chosen with, else None per episode; ``scaling``: the run's
-    --scale-bounded-obs map, or None; ``hypothesis_input``: the map to M's states (--hypothesis-input-scale),
-    or None."""
-    env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,
-                   reset_hypothesis=not args.authors_rollout, scaling=scaling, hypothesis_input=hypothesis_input)()
-    raw = (lambda x: x) if scaling is None else scaling.raw
-    obs_dim = env.unwrapped.observation_space.shape[0]
-    # Under the bias scheme only training starts in U(200, 260); evaluation starts from U(0, 600).
-    options = {"init_range": (0.0, 600.0)} if args.bias_scheme else None
-    returns, states, last_h = [], [], None
-    actor.eval()
-    for episode in range(args.eval_episodes):
-        obs, _ = env.reset(seed=eval_seed + episode, options=options)
-        done, episode_return = False, 0.0
-        trace = {"states": [raw(obs[:obs_dim])], "actions": [], "h_norms": []}
-        while not done:
-            with torch.no_grad():
-                o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
-                h = o[:, obs_dim:] if model is not None else None
-                action = actor(o[:, :obs_dim], h)[0].cpu().numpy().clip(env.action_space.low, env.action_space.high)
-            if capture_states:
-                trace["actions"].append(action)
-                if model is not None:
-                    trace["h_norms"].append(np.linalg.norm(obs[obs_dim:]))
-            obs, reward, terminated, truncated, _ = env.step(action)
-            episode_return += float(reward)
-            trace["states"].append(raw(obs[:obs_dim]))
-            done = terminated or truncated
-        returns.append(episode_return)
-        states.append({k: np.stack(v) for k, v in trace.items() if v} if capture_states else None)
-        if model is not None:
-            last_h = obs[obs_dim:].copy()
-    actor.train()
-    env.close()
-    return returns, states, last_h
+    """Deterministic episodes from a fresh env, as run_plumbing.evaluate_actor: returns
+    (returns, episodes, last h')."""
+    return evaluate_actor(make_env, actor, model, args, device, eval_seed, capture_states, scaling, hypothesis_input)
 
 
 def twin_q_min(qf1, qf2, h, device, scaling=None):
-    """min(Q1, Q2)(s, a, h) as a function of numpy raw states and actions, without gradients (what the value
-    curve reads); ``h``: one hypothesis given to every row, or None; ``scaling``: the run's --scale-bounded-obs
-    map, applied to the states first, or None."""
-    def q(s, a):
-        with torch.no_grad():
-            s = s if scaling is None else scaling(s)
-            s, a = (torch.as_tensor(x, dtype=torch.float32, device=device) for x in (s, a))
-            hs = None if h is None else h.to(device).reshape(1, -1).expand(len(s), -1)
-            return torch.min(qf1(s, a, hs), qf2(s, a, hs)).cpu().numpy()
-    return q
+    """min(Q1, Q2)(s, a, h) of numpy raw states and actions (run_plumbing.value_reader): what value curves read."""
+    return value_reader(lambda s, a, hs: torch.min(qf1(s, a, hs), qf2(s, a, hs)), h, device, scaling)
 
 
-def build_agent(args, envs, device):
-    obs_dim = envs.single_observation_space.shape[0]
-    action_space = envs.single_action_space
-    if args.hypothesis:
-        obs_dim -= args.hypothesis_dim
+def build_agent(args, obs_dim, action_space, device):
     h_dim = args.hypothesis_dim if args.hypothesis else 0
     actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)
     qf = TwinQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
@@ -472,48 +319,13 @@ def twin_optimizer_state(state, n_params):
             "param_groups": [{**state["param_groups"][0], "params": list(range(n_params))}]}
 
 
-def check_env_spaces(env_id, env_kwargs):
-    env_spec(env_id)  # registers what gym.make needs (MultiNormEnv-v0, a module:id's module)
-    try:
-        probe = gym.make(env_id, **env_kwargs)
-    except Exception as e:
-        raise ConfigError(f"cannot make environment {env_id!r}: {e}") from None
-    obs_space, act_space = probe.observation_space, probe.action_space
-    probe.close()
-    if not isinstance(act_space, gym.spaces.Box):
-        raise ConfigError(f"{env_id} has a {type(act_space).__name__} action space; TD3 needs a continuous "
-                          "(Box) action space.")
-    if not (isinstance(obs_space, gym.spaces.Box) and len(obs_space.shape) == 1):
-        raise ConfigError(f"{env_id} has observation space {obs_space}; this script needs a flat Box.")
-    return obs_space, act_space
-
-
 def main(args: Args):
     check_args(args)
-    resume = None
-    if args.resume:
-        resume = load_checkpoint(args.resume, "td3_alh", required=("args", "actor", "step", "envs"), trusted=True)
-    if resume is not None:
-        check_same_flags(args, resume["args"], RUN_CONTROL_FIELDS)
-        check_budget(args, resume["step"])
-        # the run goes on in the folder that holds its checkpoint, wherever that folder was moved
-        run_name, run_dir = resume["run_name"], os.path.dirname(os.path.abspath(args.resume))
-    else:
-        run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
-        run_dir = os.path.join(args.runs_dir, run_name)
-    env_kwargs = {"init_range": (200.0, 260.0)} if args.bias_scheme else {}
-    obs_space, action_space = check_env_spaces(args.env_id, env_kwargs)
+    env_kwargs = bias_scheme_kwargs(args)
+    obs_space, action_space = check_env_spaces(args.env_id, env_kwargs, "TD3")
+    run = Run(args, "td3_alh", name=f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}")
     obs_dim, scaling = obs_space.shape[0], obs_scaling(obs_space, args.scale_bounded_obs)
     hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale)
-
-    if args.track:
-        try:
-            import wandb
-        except ImportError:
-            raise ConfigError("--track needs wandb: pip install 'cleanrl-alh[tracking]'.") from None
-        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
-                   config=vars(args), name=run_name, monitor_gym=True, save_code=True)
-    writer = open_writer(run_dir, args, resumed_step=None if resume is None else resume["step"])
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -522,9 +334,10 @@ def main(args: Args):
     torch.backends.cudnn.deterministic = args.torch_deterministic
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    device = training_device(args)
     fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
 
+    # ALH: the hypothesis model (encoder M, denoiser phi, global hypothesis h_0) with its two optimisers
     model = None
     if args.hypothesis:
         model = HypothesisModel(obs_dim, action_space.shape[0],
@@ -536,7 +349,7 @@ def main(args: Args):
     # env setup: SAME_STEP autoreset, so that every step is one real transition and the true final
     # observation of an episode arrives in infos["final_obs"].
     envs = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id, args.seed, 0, args.capture_video, run_dir, model, args.adaptive, env_kwargs,
+        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,
                   scaling=scaling, hypothesis_input=hyp_input)],
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
@@ -545,9 +358,9 @@ def main(args: Args):
     action_low_t = torch.as_tensor(action_low, dtype=torch.float32, device=device)
     action_high_t = torch.as_tensor(action_high, dtype=torch.float32, device=device)
 
-    actor, qf = build_agent(args, envs, device)  # qf: the twin critics Q1 and Q2
-    qf_target = build_agent(args, envs, device)[1]
-    target_actor = build_agent(args, envs, device)[0]
+    actor, qf = build_agent(args, obs_dim, action_space, device)  # qf: the twin critics Q1 and Q2
+    qf_target = build_agent(args, obs_dim, action_space, device)[1]
+    target_actor = build_agent(args, obs_dim, action_space, device)[0]
     target_actor.load_state_dict(actor.state_dict())
     qf_target.load_state_dict(qf.state_dict())
     critic_params = list(qf.parameters())
@@ -561,45 +374,32 @@ def main(args: Args):
     online = list(qf.parameters()) + list(actor.parameters())
     targets = list(qf_target.parameters()) + list(target_actor.parameters())
 
-    rb = ReplayBuffer(args.buffer_size, obs_dim, envs.single_action_space.shape[0], device)
+    rb = ReplayBuffer(args.buffer_size, obs_dim, action_space.shape[0], device)
     b_mini = mini_batch_size(args)
-    eval_rows, eval_states, value_curves, last_eval_h = [], {}, {}, None
-    start_step = 0
 
-    if resume is not None:
+    if run.checkpoint is not None:
+        saved = run.checkpoint
         for net, key in [(actor, "actor"), (target_actor, "target_actor"), (actor_optimizer, "actor_optimizer")]:
-            net.load_state_dict(resume[key])
-        q_optimizer.load_state_dict(twin_optimizer_state(resume["q_optimizer"], len(critic_params)))
-        qf.load_critic_state_dicts(resume["qf1"], resume["qf2"])
-        qf_target.load_critic_state_dicts(resume["qf1_target"], resume["qf2_target"])
-        if model is not None:
-            model.load_state_dict(resume["hypothesis_model"])
-        rb.load_state_dict(resume["replay_buffer"])
-        envs.close()
-        envs = restore_envs(resume["envs"], model)
-        obs = resume["obs"]
-        eval_rows, eval_states, last_eval_h = resume["eval_rows"], resume["eval_states"], resume["last_eval_h"]
-        value_curves = resume.get("value_curves", {})
-        start_step = resume["step"]
-        set_rng_state(resume["rng"], device)
+            net.load_state_dict(saved[key])
+        q_optimizer.load_state_dict(twin_optimizer_state(saved["q_optimizer"], len(critic_params)))
+        qf.load_critic_state_dicts(saved["qf1"], saved["qf2"])
+        qf_target.load_critic_state_dicts(saved["qf1_target"], saved["qf2_target"])
+        envs, obs = run.resume_training(envs, rb, model, device)
     else:
         # TRY NOT TO MODIFY: start the game
         obs, _ = envs.reset(seed=args.seed)
 
-    def agent_state():
+    def networks():
+        """What the model file holds: every network (the critics in QNetwork's layout) and the last evaluation's h'."""
         (qf1, qf2), (qf1_target, qf2_target) = qf.critic_state_dicts(), qf_target.critic_state_dicts()
-        state = {"script": "td3_alh", "args": asdict(args), "run_name": run_name,
-                 "actor": actor.state_dict(), "qf1": qf1, "qf2": qf2, "target_actor": target_actor.state_dict(),
-                 "qf1_target": qf1_target, "qf2_target": qf2_target, "last_eval_h": last_eval_h}
+        state = {"actor": actor.state_dict(), "qf1": qf1, "qf2": qf2, "target_actor": target_actor.state_dict(),
+                 "qf1_target": qf1_target, "qf2_target": qf2_target, "last_eval_h": run.last_eval_h}
         if model is not None:
             state["hypothesis_model"] = model.state_dict()
         return state
 
-    progress = tqdm(total=args.total_timesteps, initial=start_step, disable=not args.progress,
-                    dynamic_ncols=True, file=sys.stdout)
     losses, hyp_losses = {}, {}
-    start_time, sps_start_step = time.time(), start_step
-    for global_step in range(start_step, args.total_timesteps):
+    for global_step in run.steps():
         # ALGO LOGIC: put action logic here
         if global_step < args.learning_starts:
             if args.bias_scheme:
@@ -615,8 +415,8 @@ def main(args: Args):
                     # --authors-rollout on the stale h' that the last evaluation left.
                     if args.adaptive:
                         h = o[:, obs_dim:]
-                    elif args.authors_rollout and last_eval_h is not None:
-                        h = last_eval_h.to(device).expand(len(o), -1)
+                    elif args.authors_rollout and run.last_eval_h is not None:
+                        h = run.last_eval_h.to(device).expand(len(o), -1)
                     else:
                         h = model.h0.detach().expand(len(o), -1)
                 actions = actor(o[:, :obs_dim], h)
@@ -626,11 +426,7 @@ def main(args: Args):
 
         # TRY NOT TO MODIFY: execute the game and log data.
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
-        if "final_info" in infos:
-            final = infos["final_info"]
-            for i in np.flatnonzero(final.get("_episode", [])):
-                writer.add_scalar("charts/episodic_return", final["episode"]["r"][i], global_step)
-                writer.add_scalar("charts/episodic_length", final["episode"]["l"][i], global_step)
+        run.log_episodes(infos, global_step)
 
         # TRY NOT TO MODIFY: save data to replay buffer; the true final observation on episode end
         real_next_obs = next_obs.copy()
@@ -693,92 +489,38 @@ def main(args: Args):
             if (global_step + 1) % args.log_frequency == 0:
                 qf1_loss, qf2_loss = F.mse_loss(qf_a_values.detach(), next_q_values, reduction="none").mean(dim=(1, 2))
                 losses.update(qf1_loss=qf1_loss, qf2_loss=qf2_loss)
-                check_finite({**losses, **hyp_losses}, global_step, run_dir)
-                writer.add_scalar("losses/qf1_values", qf_a_values[0].mean().item(), global_step)
-                for name, value in losses.items():
-                    writer.add_scalar(f"losses/{name}", value.item(), global_step)
-                for name, value in hyp_losses.items():
-                    writer.add_scalar(f"hypothesis/{name}", value.item(), global_step)
+                check_finite({**losses, **hyp_losses}, global_step, run.dir)
+                run.writer.add_scalar("losses/qf1_values", qf_a_values[0].mean().item(), global_step)
+                run.log_losses(losses, global_step)
+                run.log_losses(hyp_losses, global_step, "hypothesis")
 
-        if (global_step + 1) % args.log_frequency == 0:
-            sps = int((global_step + 1 - sps_start_step) / (time.time() - start_time))
-            writer.add_scalar("charts/SPS", sps, global_step)
-            progress.set_postfix(SPS=sps, eval=f"{np.mean(eval_rows[-1]['returns']):.2f}" if eval_rows else "-")
-            progress.update(args.log_frequency)
-
-        if (global_step + 1) % args.eval_frequency == 0:
+        if run.evaluation_due(global_step):
             step = global_step + 1
-            returns, states, last_h = evaluate(actor, model, args, device, args.seed + 100_000 + step,
-                                               args.save_eval_states, scaling, hyp_input)
-            if last_h is not None:  # a tensor: the saved model holds tensors only (weights_only=True loads it)
-                last_eval_h = torch.as_tensor(last_h)
-            eval_rows.append({"step": step, "returns": returns})
-            writer.add_scalar("eval/episodic_return", np.mean(returns), global_step)
-            writer.add_scalar("eval/episodic_return_std", np.std(returns), global_step)
-            write_eval_csv(os.path.join(run_dir, "eval.csv"), eval_rows)
-            if args.save_eval_states:
-                eval_states[step] = states
-                write_eval_states(os.path.join(run_dir, "eval_states.npz"), eval_states)
-            if args.save_value_curves:  # reads the critics only: no random numbers, nothing else changes
-                value_curves[step] = multinorm_value_curve(twin_q_min(qf.q1, qf.q2, last_eval_h, device, scaling))
-                write_value_curves(os.path.join(run_dir, "value_curves.npz"), value_curves)
-            progress.write(f"step={step} eval_return={np.mean(returns):.2f} +- {np.std(returns):.2f}")
+            run.record_evaluation(step, *evaluate(actor, model, args, device, args.seed + 100_000 + step,
+                                                  args.save_eval_states, scaling, hyp_input),
+                                  value_of=lambda h: twin_q_min(qf.q1, qf.q2, h, device, scaling))
 
-        if args.checkpoint_frequency and (global_step + 1) % args.checkpoint_frequency == 0:
-            if losses:
-                check_finite({**losses, **hyp_losses}, global_step, run_dir)
-            ckpt = agent_state()
-            ckpt.update(step=global_step + 1, q_optimizer=q_optimizer.state_dict(),
-                        actor_optimizer=actor_optimizer.state_dict(), replay_buffer=rb.state_dict(),
-                        envs=snapshot_envs(envs), obs=obs,
-                        eval_rows=eval_rows, eval_states=eval_states, value_curves=value_curves,
-                        rng=rng_state(device))
-            save_atomically(ckpt, os.path.join(run_dir, "checkpoint.pt"))
-    progress.close()
+        if run.checkpoint_due(global_step):
+            run.save_checkpoint(global_step + 1, {**networks(), **hypothesis_checkpoint(model),
+                                                  "q_optimizer": q_optimizer.state_dict(),
+                                                  "actor_optimizer": actor_optimizer.state_dict(),
+                                                  "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs),
+                                                  "obs": obs}, device, losses={**losses, **hyp_losses})
 
-    if args.save_model:
-        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
-        save_atomically(agent_state(), model_path)
-        print(f"model saved to {model_path}")
-
+    run.finish(networks())
     envs.close()
-    writer.close()
-    return eval_rows
+    return run.eval_rows
 
 
 def evaluate_checkpoint(args: Args):
     """Load a saved model (tensors only, weights_only=True) and report mean and std return over --eval-episodes."""
     check_args(args)
-    ckpt = load_checkpoint(args.evaluate_checkpoint, "td3_alh")
-    saved = saved_args(Args, ckpt, eval_episodes=args.eval_episodes, adaptation=args.adaptation, seed=args.seed,
-                       evaluate_checkpoint=args.evaluate_checkpoint)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
-    env_kwargs = {"init_range": (200.0, 260.0)} if saved.bias_scheme else {}
-    obs_space, action_space = check_env_spaces(saved.env_id, env_kwargs)
-    obs_dim = obs_space.shape[0]
-    h_dim = saved.hypothesis_dim if saved.hypothesis else 0
-    actor = Actor(obs_dim, action_space, h_dim, saved.hidden_dim).to(device)
-    model = None
-    if saved.hypothesis:
-        model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=saved.hypothesis_dim,
-                                hidden_dim=saved.hypothesis_hidden_dim).to(device)
-    load_weights(args.evaluate_checkpoint, "td3_alh", ckpt, {"actor": actor, "hypothesis_model": model})
-    returns, _, _ = evaluate(actor, model, saved, device, args.seed + 200_000,
-                             scaling=obs_scaling(obs_space, saved.scale_bounded_obs),
-                             hypothesis_input=hypothesis_input(obs_space, saved.scale_bounded_obs,
-                                                               saved.hypothesis_input_scale))
-    mode = "no hypothesis" if model is None else ("adaptive h'" if saved.adaptation else "fixed h_0")
-    print(f"{args.evaluate_checkpoint}: {saved.env_id}, {len(returns)} episodes, {mode}: "
-          f"mean return {np.mean(returns):.2f} +- {np.std(returns):.2f}")
-    return returns
+
+    def build_actor(saved, obs_dim, action_space, device):
+        return build_agent(saved, obs_dim, action_space, device)[0]
+
+    return evaluate_model_file(args, Args, "td3_alh", "TD3", build_actor, evaluate)
 
 
 if __name__ == "__main__":
-    try:
-        cli_args = parse_command_line(Args, "td3_alh")  # --resume PATH alone: the checkpoint's flags
-        if cli_args.evaluate_checkpoint:
-            evaluate_checkpoint(cli_args)
-        else:
-            main(cli_args)
-    except (ConfigError, FloatingPointError) as error:
-        raise SystemExit(f"td3_alh.py: error: {error}") from None
+    run_command_line(Args, "td3_alh", main, evaluate_checkpoint)  # --resume PATH alone: the checkpoint's flags

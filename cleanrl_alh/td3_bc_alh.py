@@ -3,42 +3,44 @@
 # ALH+BC: default; ALH: --no-bc; TD3+BC: --no-hypothesis; BC: --bc-only.
 # Trains on a Minari dataset found locally; evaluates in the dataset's environment, whose spec the saved model keeps
 # (--evaluate-checkpoint needs the model file alone).
-import math
 import os
 import random
-import re
-import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from typing import Literal
 
 import gymnasium as gym
-import minari
 import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-from gymnasium.envs.registration import EnvSpec
-from tqdm import tqdm
 
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
-from cleanrl_alh.run_files import (
+from cleanrl_alh.minari_datasets import load_dataset, model_file_env
+from cleanrl_alh.run_plumbing import (
+    HYPOTHESIS_RULES,
     NUMPY_SEED,
+    RUN_RULES,
     ConfigError,
+    Run,
+    check_alh_only,
     check_finite,
+    check_mini_batch,
     check_ranges,
-    check_same_flags,
+    evaluation_episodes,
+    evaluation_mode,
     given_flags,
+    hypothesis_checkpoint,
     load_checkpoint,
+    load_hypothesis_checkpoint,
     load_weights,
+    mini_batch_size,
     non_negative,
-    open_writer,
-    parse_command_line,
     positive,
-    rng_state,
-    save_atomically,
+    run_command_line,
+    saved_args,
     set_rng_state,
-    write_eval_csv,
+    training_device,
 )
 
 
@@ -146,11 +148,6 @@ class Args:
     """show a progress bar with steps, SPS and the latest evaluation return"""
 
 
-# Flags that may differ between a checkpoint and the run that resumes it: run control, and outputs that change
-# no number of the run (evaluation draws no random numbers).
-RUN_CONTROL_FIELDS = {"total_timesteps", "resume", "checkpoint_frequency", "track", "wandb_project_name",
-                      "wandb_entity", "progress", "evaluate_checkpoint", "torch_threads", "cuda", "runs_dir",
-                      "exp_name", "save_model", "eval_episodes", "log_frequency"}
 # The flags --evaluate-checkpoint reads; the model file holds all the others.
 EVAL_FIELDS = {"evaluate_checkpoint", "eval_episodes", "adaptation", "seed", "cuda", "torch_threads", "progress"}
 # Flags that only mean something with hypotheses.
@@ -169,29 +166,12 @@ NUMERIC_RULES = {
     "policy_noise": (non_negative, "non-negative"),
     "noise_clip": (non_negative, "non-negative"),
     "policy_frequency": (positive, "positive"),
-    "alpha": (lambda x: math.isfinite(x) and x >= 0, "a finite non-negative number"),
+    "alpha": (lambda x: np.isfinite(x) and x >= 0, "a finite non-negative number"),
     "hidden_dim": (positive, "positive"),
-    "hypothesis_dim": (positive, "positive"),
-    "hypothesis_hidden_dim": (positive, "positive"),
-    "hypothesis_learning_rate": (positive, "positive"),
-    "h0_learning_rate": (positive, "positive"),
-    "delta_mem": (positive, "positive"),
-    "mini_batch_size": (positive, "positive"),
-    "sigma": (lambda x: math.isfinite(x) and x >= 0, "a finite non-negative number"),
-    "hypothesis_noise_scale": (lambda x: math.isfinite(x) and x >= 0, "a finite non-negative number"),
-    "eval_frequency": (positive, "positive"),
-    "eval_episodes": (positive, "positive"),
-    "log_frequency": (positive, "positive"),
-    "checkpoint_frequency": (non_negative, "non-negative (0: no checkpoints)"),
-    "torch_threads": (non_negative, "non-negative (0: torch's default)"),
+    **HYPOTHESIS_RULES,
+    **RUN_RULES,
 }
 STATE_EPS = 1e-3  # added to the std, as in TD3+BC
-# The ids experiments/make_datasets.py gives its datasets, and its presets, envs and kinds (a test checks them against
-# it): no server has these datasets, so a missing one is made again, not downloaded.
-MADE_HERE = re.compile(r"alh-(?P<preset>[\w-]+)/(?P<env>\w+)/(?P<kind>[\w-]+)-v0")
-MADE_PRESETS = ("small", "d4rl")
-MADE_ENVS = {"hopper": "Hopper-v4", "halfcheetah": "HalfCheetah-v4", "walker2d": "Walker2d-v4"}
-MADE_KINDS = ("random", "medium", "medium-replay", "expert", "medium-expert")
 
 
 def check_args(args: Args) -> None:
@@ -202,79 +182,13 @@ def check_args(args: Args) -> None:
     if args.bc_only and changed:
         raise ConfigError(f"--bc-only trains no critic and no hypothesis, so {', '.join(changed)} cannot apply; "
                           f"drop {'them' if len(changed) > 1 else 'it'}.")
-    if not args.hypothesis and (ablations := given_flags(args, ABLATION_FIELDS)):
-        raise ConfigError(f"{', '.join(ablations)} needs hypotheses; drop it or --no-hypothesis.")
+    check_alh_only(args, ABLATION_FIELDS)
     if uses_hypothesis(args):
-        b_mini = mini_batch_size(args)
-        if not 1 <= b_mini <= args.batch_size:
-            raise ConfigError(f"--mini-batch-size must be in [1, --batch-size = {args.batch_size}], got {b_mini}.")
-        if args.batch_size < 3:
-            raise ConfigError("--batch-size must be at least 3 with hypotheses (the weak model splits the batch).")
+        check_mini_batch(args)
 
 
 def uses_hypothesis(args: Args) -> bool:
     return args.hypothesis and not args.bc_only
-
-
-def mini_batch_size(args: Args) -> int:
-    return args.batch_size // 2 if args.mini_batch_size is None else args.mini_batch_size
-
-
-def local_dataset_ids():
-    return sorted(minari.list_local_datasets())
-
-
-def dataset_hint(dataset_id):
-    """How to get a missing dataset: this project's own (alh-...) is made by experiments/make_datasets.py, any
-    other is downloaded."""
-    if not dataset_id.startswith("alh-"):
-        return f"get it with `minari download {dataset_id}` where there is internet"
-    made = MADE_HERE.fullmatch(dataset_id)
-    if made and made["preset"] in MADE_PRESETS and made["env"] in MADE_ENVS and made["kind"] in MADE_KINDS:
-        return (f"make it with `python experiments/make_datasets.py --preset {made['preset']} --envs "
-                f"{MADE_ENVS[made['env']]} --kinds {made['kind']}`")
-    return ("no server has this project's alh- datasets: make it again with the experiments/make_datasets.py command "
-            f"that made it (its ids are alh-<preset>/<env>/<kind>-v0, with the presets {', '.join(MADE_PRESETS)} or "
-            f"its --namespace, the envs {', '.join(MADE_ENVS)}, the kinds {', '.join(MADE_KINDS)})")
-
-
-def missing_dataset(dataset_id):
-    """The sentence that says a dataset is not there and how to get it, or None where it is there."""
-    local = local_dataset_ids()
-    if dataset_id in local:
-        return None
-    where = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
-    return (f"no Minari dataset {dataset_id!r} in {where} (present: {', '.join(local) or 'none'}); "
-            f"{dataset_hint(dataset_id)}.")
-
-
-def load_dataset(dataset_id):
-    """The Minari dataset of that id under MINARI_DATASETS_PATH, checked for what TD3+BC needs, and the spec of
-    its evaluation env (recover_environment's: the eval env it recorded, else the env it was collected on)."""
-    if missing := missing_dataset(dataset_id):
-        raise ConfigError(missing)
-    try:
-        dataset = minari.load_dataset(dataset_id)
-    except Exception as e:
-        raise ConfigError(f"cannot load the Minari dataset {dataset_id!r}: {e}") from None
-    for what, space in (("action", dataset.action_space), ("observation", dataset.observation_space)):
-        if not (isinstance(space, gym.spaces.Box) and len(space.shape) == 1):
-            raise ConfigError(f"the dataset {dataset_id!r} has the {what} space {space}; this script needs a flat Box.")
-    if not (np.isfinite(dataset.action_space.low).all() and np.isfinite(dataset.action_space.high).all()):
-        raise ConfigError(f"the dataset {dataset_id!r} has an unbounded action space; the actor's tanh needs bounds.")
-    if dataset.total_steps == 0:
-        raise ConfigError(f"the dataset {dataset_id!r} holds no transitions.")
-    try:
-        env = dataset.recover_environment(eval_env=True)
-    except Exception as e:
-        raise ConfigError(f"cannot recover the evaluation environment of the dataset {dataset_id!r} "
-                          f"({type(e).__name__}: {e}); it needs an env spec that gym.make can build.") from None
-    shapes, spec = (env.observation_space.shape, env.action_space.shape), env.spec
-    env.close()
-    if shapes != (dataset.observation_space.shape, dataset.action_space.shape):
-        raise ConfigError(f"the environment of the dataset {dataset_id!r} has observation and action shapes {shapes}, "
-                          "unlike the dataset's.")
-    return dataset, spec
 
 
 def flatten_episodes(dataset):
@@ -394,65 +308,38 @@ def build_model(args, obs_dim, action_dim, device):
 
 def evaluate(actor, model, env_spec, obs_mean, obs_std, args, device, eval_seed):
     """Deterministic episodes from a fresh env; h' starts at the live h_0 in every episode (once per
-    evaluation with --authors-rollout) and adapts after each step unless --no-adaptation."""
+    evaluation with --authors-rollout) and adapts after each step unless --no-adaptation. Returns the returns."""
     env = make_eval_env(env_spec, obs_mean, obs_std, model, adaptive=args.adaptation,
                         reset_hypothesis=not args.authors_rollout)
-    obs_dim = obs_mean.shape[0]
-    returns = []
+    low, high = env.action_space.low, env.action_space.high
+
+    @torch.no_grad()
+    def act(s, h):
+        s = torch.as_tensor(s, dtype=torch.float32, device=device).unsqueeze(0)
+        h = None if h is None else torch.as_tensor(h, device=device).unsqueeze(0)
+        return actor(s, h)[0].cpu().numpy().clip(low, high)
+
     actor.eval()
-    for episode in range(args.eval_episodes):
-        obs, _ = env.reset(seed=eval_seed + episode)
-        done, episode_return = False, 0.0
-        while not done:
-            with torch.no_grad():
-                o = torch.as_tensor(obs, dtype=torch.float32, device=device).unsqueeze(0)
-                h = o[:, obs_dim:] if model is not None else None
-                action = actor(o[:, :obs_dim], h)[0].cpu().numpy()
-            obs, reward, terminated, truncated, _ = env.step(action.clip(env.action_space.low, env.action_space.high))
-            episode_return += float(reward)
-            done = terminated or truncated
-        returns.append(episode_return)
+    returns = evaluation_episodes(env, act, args.eval_episodes, eval_seed)[0]
     actor.train()
-    env.close()
     return returns
 
 
 def main(args: Args):
     check_args(args)
-    resume = None
-    if args.resume:
-        resume = load_checkpoint(args.resume, "td3_bc_alh", trusted=True,
-                                 required=("args", "actor", "step", "rng", "run_name", "obs_mean", "eval_rows"))
-        check_same_flags(args, resume["args"], RUN_CONTROL_FIELDS)
-        if args.total_timesteps < resume["step"]:
-            raise ConfigError(f"--total-timesteps ({args.total_timesteps}) must be at least the checkpoint's step "
-                              f"({resume['step']}): a run cannot go back.")
-        # the run goes on in the folder that holds its checkpoint, wherever that folder was moved
-        run_name, run_dir = resume["run_name"], os.path.dirname(os.path.abspath(args.resume))
-    else:
-        run_name = f"{args.dataset_id.replace('/', '_')}__{args.exp_name}__{args.seed}__{int(time.time())}"
-        run_dir = os.path.join(args.runs_dir, run_name)
-
     dataset, env_spec = load_dataset(args.dataset_id)
     arrays = flatten_episodes(dataset)
     obs_mean, obs_std = state_statistics(arrays["obs"], args.normalize_states)
-    if resume is not None and not (np.array_equal(resume["obs_mean"].numpy(), obs_mean)
-                                   and np.array_equal(resume["obs_std"].numpy(), obs_std)):
-        raise ConfigError(f"the dataset {args.dataset_id!r} changed since the checkpoint was written (other state "
-                          "statistics); start a fresh run.")
     ref = reference_scores(dataset)
     score = normalizer(ref)
     obs_dim, action_space = arrays["obs"].shape[1], dataset.action_space
-
-    if args.track:
-        try:
-            import wandb
-        except ImportError:
-            raise ConfigError("--track needs wandb: pip install 'cleanrl-alh[tracking]'.") from None
-        wandb.init(project=args.wandb_project_name, entity=args.wandb_entity, sync_tensorboard=True,
-                   config=vars(args), name=run_name, save_code=True)
-    start_step = resume["step"] if resume is not None else 0
-    writer = open_writer(run_dir, args, start_step if resume is not None else None)
+    run = Run(args, "td3_bc_alh", name=f"{args.dataset_id.replace('/', '_')}__{args.exp_name}__{args.seed}__"
+                                       f"{int(time.time())}",
+              required=("args", "actor", "step", "rng", "run_name", "obs_mean", "eval_rows"), monitor_gym=False)
+    if run.checkpoint is not None and not (np.array_equal(run.checkpoint["obs_mean"].numpy(), obs_mean)
+                                           and np.array_equal(run.checkpoint["obs_std"].numpy(), obs_std)):
+        raise ConfigError(f"the dataset {args.dataset_id!r} changed since the checkpoint was written (other state "
+                          "statistics); start a fresh run.")
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -461,7 +348,7 @@ def main(args: Args):
     torch.backends.cudnn.deterministic = args.torch_deterministic
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    device = training_device(args)
     fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
 
     buffer = to_tensors(arrays, obs_mean, obs_std, device)
@@ -491,16 +378,16 @@ def main(args: Args):
     actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=fused)
     optimizers = {"actor_optimizer": actor_optimizer, **({"q_optimizer": q_optimizer} if critic else {})}
     b_mini = mini_batch_size(args)
-    eval_rows = []
 
-    if resume is not None:
-        load_weights(args.resume, "td3_bc_alh", resume, {**networks, **optimizers, "hypothesis_model": model})
-        eval_rows = resume["eval_rows"]
-        set_rng_state(resume["rng"], device)
+    if run.checkpoint is not None:
+        load_weights(args.resume, "td3_bc_alh", run.checkpoint, {**networks, **optimizers})
+        load_hypothesis_checkpoint(model, run.checkpoint)
+        set_rng_state(run.checkpoint["rng"], device)
 
     def agent_state():
-        # env_spec, a JSON string: --evaluate-checkpoint rebuilds the evaluation env from it, without the dataset
-        state = {"script": "td3_bc_alh", "args": asdict(args), "run_name": run_name, "dataset_id": args.dataset_id,
+        """What the model file holds: every network, and what evaluation needs without the dataset."""
+        # env_spec, a JSON string: --evaluate-checkpoint rebuilds the evaluation env from it
+        state = {"dataset_id": args.dataset_id,
                  "env_spec": env_spec.to_json(), "obs_mean": torch.as_tensor(obs_mean),
                  "obs_std": torch.as_tensor(obs_std),
                  "ref_min_score": None if ref is None else ref[0], "ref_max_score": None if ref is None else ref[1],
@@ -509,11 +396,8 @@ def main(args: Args):
             state["hypothesis_model"] = model.state_dict()
         return state
 
-    progress = tqdm(total=args.total_timesteps, initial=start_step, disable=not args.progress,
-                    dynamic_ncols=True, file=sys.stdout)
     losses, hyp_losses = {}, {}
-    start_time, sps_start_step = time.time(), start_step
-    for global_step in range(start_step, args.total_timesteps):
+    for global_step in run.steps():
         # ALGO LOGIC: training on a uniform batch of the dataset.
         idx = torch.randint(n_rows, (args.batch_size,), device=device)
         data = {name: tensor[idx] for name, tensor in buffer.items()}
@@ -579,72 +463,24 @@ def main(args: Args):
                     torch._foreach_lerp_(targets, online, args.tau)
 
         if (global_step + 1) % args.log_frequency == 0:
-            check_finite({**losses, **hyp_losses}, global_step, run_dir)
+            check_finite({**losses, **hyp_losses}, global_step, run.dir)
             if critic:
-                writer.add_scalar("losses/qf1_values", qf1_a_values.mean().item(), global_step)
-            for name, value in losses.items():
-                writer.add_scalar(f"losses/{name}", value.item(), global_step)
-            for name, value in hyp_losses.items():
-                writer.add_scalar(f"hypothesis/{name}", value.item(), global_step)
-            sps = int((global_step + 1 - sps_start_step) / (time.time() - start_time))
-            writer.add_scalar("charts/SPS", sps, global_step)
-            progress.set_postfix(SPS=sps, eval=f"{np.mean(eval_rows[-1]['returns']):.2f}" if eval_rows else "-")
-            progress.update(args.log_frequency)
+                run.writer.add_scalar("losses/qf1_values", qf1_a_values.mean().item(), global_step)
+            run.log_losses(losses, global_step)
+            run.log_losses(hyp_losses, global_step, "hypothesis")
 
-        if (global_step + 1) % args.eval_frequency == 0:
+        if run.evaluation_due(global_step):
             step = global_step + 1
-            returns = evaluate(actor, model, env_spec, obs_mean, obs_std, args, device, args.seed + 100_000 + step)
-            eval_rows.append({"step": step, "returns": returns})
-            writer.add_scalar("eval/episodic_return", np.mean(returns), global_step)
-            writer.add_scalar("eval/episodic_return_std", np.std(returns), global_step)
-            line = f"step={step} return={np.mean(returns):.2f} +- {np.std(returns):.2f}"
-            if score is not None:
-                normalized = float(np.mean([score(x) for x in returns]))
-                writer.add_scalar("eval/normalized_score", normalized, global_step)
-                line += f" normalized_score={normalized:.2f}"
-            write_eval_csv(os.path.join(run_dir, "eval.csv"), eval_rows, score=score)
-            progress.write(line)
+            run.record_evaluation(step, evaluate(actor, model, env_spec, obs_mean, obs_std, args, device,
+                                                 args.seed + 100_000 + step), score=score)
 
-        if args.checkpoint_frequency and (global_step + 1) % args.checkpoint_frequency == 0:
-            if losses:
-                check_finite({**losses, **hyp_losses}, global_step, run_dir)
-            ckpt = agent_state()
-            ckpt.update(step=global_step + 1, eval_rows=eval_rows, rng=rng_state(device),
-                        **{key: opt.state_dict() for key, opt in optimizers.items()})
-            save_atomically(ckpt, os.path.join(run_dir, "checkpoint.pt"))
-    progress.close()
+        if run.checkpoint_due(global_step):
+            run.save_checkpoint(global_step + 1, {**agent_state(), **hypothesis_checkpoint(model),
+                                                  **{key: opt.state_dict() for key, opt in optimizers.items()}},
+                                device, losses={**losses, **hyp_losses})
 
-    if args.save_model:
-        model_path = os.path.join(run_dir, f"{args.exp_name}.cleanrl_model")
-        save_atomically(agent_state(), model_path)
-        print(f"model saved to {model_path}")
-
-    writer.close()
-    return eval_rows
-
-
-def model_file_env(path, ckpt, obs_dim):
-    """The evaluation env's spec and action space of a saved model: from the spec the file keeps, without the
-    dataset; a file written before model files kept one falls back to its dataset, which must then be present."""
-    if "env_spec" in ckpt:
-        try:
-            env_spec = EnvSpec.from_json(ckpt["env_spec"])
-            env = gym.make(env_spec)
-        except Exception as e:
-            raise ConfigError(f"cannot make the evaluation environment that {path!r} keeps ({type(e).__name__}: "
-                              f"{e}); it needs an env spec that gym.make can build here.") from None
-    else:
-        if missing := missing_dataset(ckpt["dataset_id"]):
-            raise ConfigError(f"{path!r} was written before model files kept their evaluation environment, so it "
-                              f"needs its dataset: {missing}")
-        env_spec = load_dataset(ckpt["dataset_id"])[1]
-        env = gym.make(env_spec)
-    obs_shape, action_space = env.observation_space.shape, env.action_space
-    env.close()
-    if obs_shape != (obs_dim,):
-        raise ConfigError(f"the evaluation environment of {path!r} observes the shape {obs_shape}, its state "
-                          f"statistics have {obs_dim} dimensions; it was written by another version of the script.")
-    return env_spec, action_space
+    run.finish(agent_state())
+    return run.eval_rows
 
 
 def evaluate_checkpoint(args: Args):
@@ -657,18 +493,14 @@ def evaluate_checkpoint(args: Args):
     check_args(args)
     ckpt = load_checkpoint(args.evaluate_checkpoint, "td3_bc_alh",
                            required=("args", "actor", "obs_mean", "obs_std", "dataset_id"))
-    try:
-        saved = Args(**{**ckpt["args"], "eval_episodes": args.eval_episodes, "adaptation": args.adaptation,
-                        "seed": args.seed, "evaluate_checkpoint": args.evaluate_checkpoint})
-    except TypeError:
-        raise ConfigError(f"{args.evaluate_checkpoint!r} was written with other flags than this script has; "
-                          "evaluate it with the version of the script that wrote it.") from None
+    saved = saved_args(Args, ckpt, eval_episodes=args.eval_episodes, adaptation=args.adaptation, seed=args.seed,
+                       evaluate_checkpoint=args.evaluate_checkpoint)
     if not args.adaptation and not uses_hypothesis(saved):
         raise ConfigError(f"{args.evaluate_checkpoint!r} holds a model without hypotheses, so --no-adaptation "
                           "cannot apply; drop it.")
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
+    device = training_device(args)
     obs_mean, obs_std = ckpt["obs_mean"].numpy(), ckpt["obs_std"].numpy()
     obs_dim = obs_mean.shape[0]
     env_spec, action_space = model_file_env(args.evaluate_checkpoint, ckpt, obs_dim)
@@ -677,8 +509,8 @@ def evaluate_checkpoint(args: Args):
     model = build_model(saved, obs_dim, action_space.shape[0], device)
     load_weights(args.evaluate_checkpoint, "td3_bc_alh", ckpt, {"actor": actor, "hypothesis_model": model})
     returns = evaluate(actor, model, env_spec, obs_mean, obs_std, saved, device, args.seed + 200_000)
-    mode = "no hypothesis" if model is None else ("adaptive h'" if saved.adaptation else "fixed h_0")
-    line = (f"{args.evaluate_checkpoint}: {ckpt['dataset_id']}, {len(returns)} episodes, {mode}: "
+    line = (f"{args.evaluate_checkpoint}: {ckpt['dataset_id']}, {len(returns)} episodes, "
+            f"{evaluation_mode(model, saved.adaptation)}: "
             f"mean return {np.mean(returns):.2f} +- {np.std(returns):.2f}")
     ref = (ckpt.get("ref_min_score"), ckpt.get("ref_max_score"))
     if None not in ref and ref[0] != ref[1]:
@@ -689,11 +521,4 @@ def evaluate_checkpoint(args: Args):
 
 
 if __name__ == "__main__":
-    try:
-        cli_args = parse_command_line(Args, "td3_bc_alh")  # --resume PATH alone: the checkpoint's flags
-        if cli_args.evaluate_checkpoint:
-            evaluate_checkpoint(cli_args)
-        else:
-            main(cli_args)
-    except (ConfigError, FloatingPointError) as error:
-        raise SystemExit(f"td3_bc_alh.py: error: {error}") from None
+    run_command_line(Args, "td3_bc_alh", main, evaluate_checkpoint)  # --resume PATH alone: the checkpoint's flags

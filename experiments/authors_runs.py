@@ -1,11 +1,12 @@
 """The authors' published runs (experiments/reference/authors/, see its README) loaded into the structures
 that our own results load into, so that one table and figure code serves both:
 
-* ``mujoco_runs()``: {env: {variant: {seed: (steps, returns)}}}, as ``aggregate.load`` returns;
+* ``mujoco_runs()``: {env: {variant: {seed: (steps, returns)}}}, as ``runs.sweep_curves`` returns;
 * ``offline_runs()``: {dataset id: {method: {seed: (steps, normalised scores)}}}, our method names;
-* ``case_study_runs()``: {(agent, scheme): [run dict]}, as ``plot_case_study.load_results`` returns.
+* ``case_study_runs()``: {(agent, scheme): [run dict]}, as ``case_study_runs.load_results`` returns.
 
-Their env ids stay theirs (HalfCheetah-v3, Reacher-v2, ...); ``task()`` gives the task both names share.
+Their env ids stay theirs (HalfCheetah-v3, Reacher-v2, ...); ``task()`` gives the task both names share,
+``authors_task()`` and ``authors_dataset()`` their runs beside one of ours.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+
+from experiments.sweep import dataset_env
 
 REFERENCE = Path(__file__).resolve().parent / "reference" / "authors"
 SOURCE = "github.com/nbtpj/ALH, results/ at commit 3c9d811"
@@ -33,6 +36,17 @@ VALUE_GRID = np.arange(-1.0, 602.0)
 def task(env_id: str) -> str:
     """The task an env id names, whatever its version: 'HalfCheetah-v4' and 'HalfCheetah-v3' -> 'HalfCheetah'."""
     return env_id.rsplit("-v", 1)[0]
+
+
+def authors_task(env: str, authors: dict | None) -> str | None:
+    """The env id of the authors' runs on the same task as our ``env`` (HalfCheetah-v4 -> HalfCheetah-v3)."""
+    return next((e for e in (authors or {}) if task(e) == task(env)), None)
+
+
+def authors_dataset(dataset: str, authors: dict) -> str | None:
+    """The authors' D4RL dataset of the same environment and quality as our ``dataset`` (ns/env/quality-vN)."""
+    env, name = dataset_env(dataset), dataset.split("/")[-1].rsplit("-v", 1)[0]
+    return next((d for d in authors if dataset_env(d) == env and d.split("/")[-1].rsplit("-v", 1)[0] == name), None)
 
 
 def read_rows(name: str) -> list[dict[str, str]]:
@@ -96,8 +110,8 @@ def _float(text: str) -> float:
 
 
 def case_study_runs() -> dict[tuple[str, str], list[dict]]:
-    """{(agent, scheme): [one dict per seed]} with the keys of plot_case_study's runs: seed, steps, returns
-    (NaN where theirs is missing), near ({step: fraction of evaluation states near 480}), values ({step:
+    """{(agent, scheme): [one dict per seed]} with the keys of case_study_runs.load_results's runs: seed, steps,
+    returns (NaN where theirs is missing), near ({step: fraction of evaluation states near 480}), values ({step:
     normalised value curve}, at the steps their value file has), value_grid, value_peak ({step: s where the
     value curve peaks}, every evaluation), wall_s (None: not timed), states (None: only histograms exist)."""
     per_run: dict = defaultdict(lambda: {"points": [], "values": {}})
@@ -114,6 +128,5 @@ def case_study_runs() -> dict[tuple[str, str], list[dict]]:
         runs[(agent, scheme)].append({
             "seed": seed, "steps": np.array([p[0] for p in points]), "returns": np.array([p[1] for p in points]),
             "near": {p[0]: p[2] for p in points}, "value_peak": {p[0]: p[3] for p in points},
-            "values": run["values"], "value_grid": VALUE_GRID, "wall_s": None, "states": None,
-                 "stopped": None})
+            "values": run["values"], "value_grid": VALUE_GRID, "wall_s": None, "states": None, "stopped": None})
     return dict(runs)

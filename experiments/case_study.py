@@ -33,17 +33,16 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import sys
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from cleanrl_alh.run_files import STOPPED, obs_scaling  # noqa: E402
-from envs import VALUE_GRID, value_curve  # noqa: E402
-from experiments.common import ROOT, is_done, load_script, run_all, run_dir_inside  # noqa: E402
+from cleanrl_alh.run_plumbing import STOPPED, obs_scaling
+from envs import VALUE_GRID, value_curve
+from experiments.common import ROOT, is_done, load_script, run_all, run_dir_inside
+from experiments.runs import EVAL
 
 
 def base_agent(agent: str) -> str:
@@ -100,6 +99,8 @@ def at_other_scale(agent: str) -> str:
     """The same agent at the other input scale (td3 <-> td3-scaled, sac-raw <-> sac)."""
     other = OTHER_SCALE[base_agent(agent)][0]
     return agent[: -len(other) - 1] if agent.endswith(f"-{other}") else f"{agent}-{other}"
+
+
 AGENT_SCRIPTS = {agent: "sac_alh" if agent.startswith("sac") else "td3_alh" for agent in AGENTS}
 DEFAULT_AGENTS = ["td3", "alh-g", "alh-a"]  # the paper's grid
 CRITICS = {"td3_alh": "QNetwork", "sac_alh": "SoftQNetwork"}  # each script's critic class
@@ -119,7 +120,7 @@ def record_value_curve(folder: Path) -> None:
     The critics are those of the script that made the run (the model file's "script"). A run that stopped
     on a non-finite loss saved no model: its files up to there and stopped.json are what it leaves."""
     run = run_dir_inside(folder)
-    for name in ("eval.csv", "eval_states.npz", "value_curves.npz", STOPPED):
+    for name in (EVAL, "eval_states.npz", "value_curves.npz", STOPPED):
         if (run / name).is_file():
             shutil.copy(run / name, folder / name)
     if (run / STOPPED).is_file():  # stopped on a non-finite loss: no model file, its value curves are what it has

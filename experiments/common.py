@@ -3,6 +3,7 @@ training runs as subprocesses, a few at a time, skipping the ones that already f
 
 from __future__ import annotations
 
+import ctypes
 import fcntl
 import importlib.metadata
 import importlib.util
@@ -10,6 +11,7 @@ import json
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -18,6 +20,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DONE = "done.json"
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
 def load_script(name: str):
@@ -50,9 +53,15 @@ def run_identity(config: dict) -> dict:
     return identity
 
 
+def read_done(folder: Path) -> dict:
+    """A finished run's done.json (mark_done): its config and provenance, the wall time of the invocation that
+    finished it, whether that one resumed a checkpoint, and where a run that stopped on a non-finite loss stopped."""
+    return json.loads((folder / DONE).read_text())
+
+
 def is_done(folder: Path, config: dict) -> bool:
-    marker = folder / DONE
-    return marker.is_file() and run_identity(json.loads(marker.read_text())) == run_identity(config)
+    """Whether ``folder`` holds a finished run of ``config`` (output-only flags and timing aside)."""
+    return (folder / DONE).is_file() and run_identity(read_done(folder)) == run_identity(config)
 
 
 def cpu_model() -> str:
@@ -112,8 +121,33 @@ def mark_done(folder: Path, config: dict, wall_s: float | None = None, resumed: 
 FINISH_FAILED = -1000  # run_one's code for a run that ended well but whose ``finish`` raised
 
 
+def killed_with_parent():
+    """A ``preexec_fn`` that has the kernel kill the child (SIGKILL) when the thread that started it ends, also
+    when its process is killed outright (a lost Ray worker), so that no orphaned run goes on writing into its
+    folder; None off Linux, which has no such call."""
+    if not sys.platform.startswith("linux"):
+        return None
+    # looked up here, in the parent: the child runs nothing but the call between fork and exec
+    prctl, parent = ctypes.CDLL(None, use_errno=True).prctl, os.getpid()
+
+    def preexec():
+        prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))
+        if os.getppid() != parent:  # the parent died before prctl took effect: no signal will come
+            os._exit(1)
+
+    return preexec
+
+
+def call_script(argv: list[str], log: Path, keep_open: tuple[int, ...] = ()) -> int:
+    """Run ``python <argv>`` in the repository root, its output appended to ``log``, killed with its parent
+    (killed_with_parent); ``keep_open``: file descriptors it inherits. Returns its exit code."""
+    with open(log, "a") as out:
+        return subprocess.call([sys.executable, *argv], stdout=out, stderr=subprocess.STDOUT, cwd=ROOT,
+                               pass_fds=keep_open, preexec_fn=killed_with_parent())
+
+
 def stop_record(folder: Path) -> dict | None:
-    """What the run of ``folder`` wrote when it stopped on a non-finite loss (run_files.STOPPED), or None."""
+    """What the run of ``folder`` wrote when it stopped on a non-finite loss (run_plumbing.STOPPED), or None."""
     records = sorted(folder.glob("runs/*/stopped.json"))
     return json.loads(records[-1].read_text()) if records else None
 
@@ -125,7 +159,8 @@ def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[P
     --checkpoint-frequency), else it is cleared first. ``finish(folder)`` runs after a successful
     run, before the folder is marked done. A run that stops on a non-finite loss has a result too (its
     evaluations up to there): it is finished and marked done with where it stopped, not retried. A run that
-    another command is running right now (two sweeps over one results folder) is left to it. Returns
+    another command is running right now (two sweeps over one results folder) is left to it; so is one whose
+    training process outlives the runner that started it, until that process has died with it. Returns
     (folder, exit code, or None when left); 0 for a run that stopped on a non-finite loss."""
     folder.parent.mkdir(parents=True, exist_ok=True)
     with open(folder.parent / f".{folder.name}.lock", "w") as lock:
@@ -143,9 +178,10 @@ def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[P
                 shutil.rmtree(folder)
             folder.mkdir(parents=True)
         start = time.time()
-        with open(folder / "log.txt", "a") as log:
-            code = subprocess.call([sys.executable, *argv, "--runs-dir", str(folder / "runs")],
-                                   stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+        # the training process holds the lock too: where this runner is killed (a lost Ray worker), the folder
+        # stays locked until the training process has died with it, so a retry never trains beside it
+        code = call_script([*argv, "--runs-dir", str(folder / "runs")], folder / "log.txt",
+                           keep_open=(lock.fileno(),))
         stopped = stop_record(folder) if code != 0 else None
         if stopped is not None:
             code = 0
@@ -162,12 +198,13 @@ def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[P
 
 
 def report(folder: Path, code: int | None, n: int, total: int) -> None:
+    """Print one line of a grid's progress: run ``n`` of ``total`` and what became of it (run_one's ``code``)."""
     if code is None:
         status = "left to the other command that is running it"
     else:
         why = "its results could not be recorded" if code == FINISH_FAILED else f"exit {code}"
         status = "done" if code == 0 else f"FAILED ({why}, see {folder / 'log.txt'})"
-        stopped = json.loads((folder / DONE).read_text()).get("stopped") if code == 0 else None
+        stopped = read_done(folder).get("stopped") if code == 0 else None
         if stopped:
             status += f" (stopped at step {stopped['step']}: {stopped['loss']} became {stopped['value']})"
     print(f"[{n}/{total}] {folder.name}: {status}", flush=True)

@@ -38,14 +38,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import csv
 import functools
 import json
 import math
 import os
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 import warnings
@@ -62,9 +59,9 @@ from minari.dataset.minari_dataset import parse_dataset_id
 from minari.namespace import create_namespace, list_local_namespaces
 from minari.storage import get_dataset_path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from cleanrl_alh.run_files import save_atomically  # noqa: E402
-from experiments.common import ROOT, load_script  # noqa: E402
+from cleanrl_alh.run_plumbing import save_atomically
+from experiments.common import ROOT, call_script, code_revision, load_script
+from experiments.runs import EVAL, read_eval_csv
 
 ENV_NAMES = {"Hopper-v4": "hopper", "HalfCheetah-v4": "halfcheetah", "Walker2d-v4": "walker2d"}
 # D4RL's reference returns (random, expert) of the normalised score, as in docs/design.md#offline-setting.
@@ -245,12 +242,7 @@ def dataset_exists(dataset_id: str) -> bool:
 @functools.cache
 def code_version() -> str:
     """The commit of this repository, so that a dataset names the code that made it."""
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                                check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = "unknown"
-    return f"cleanrl-alh experiments/make_datasets.py, commit {commit}"
+    return f"cleanrl-alh experiments/make_datasets.py, commit {code_revision()['commit'] or 'unknown'}"
 
 
 def write_dataset(dataset_id: str, episodes: list[Episode], env_id: str, *, algorithm_name: str, description: str,
@@ -360,9 +352,8 @@ def run_folder(training: Training) -> Path | None:
 
 def last_evaluation(run: Path) -> tuple[int, float]:
     """(step, mean return) of the last evaluation in a run's eval.csv."""
-    with open(run / "eval.csv", newline="") as f:
-        last = list(csv.DictReader(f))[-1]
-    return int(last["step"]), float(last["mean"])
+    steps, returns = read_eval_csv(run / EVAL)
+    return int(steps[-1]), float(returns[-1])
 
 
 def train_chunk(training: Training, total_steps: int) -> float:
@@ -373,7 +364,7 @@ def train_chunk(training: Training, total_steps: int) -> float:
     as a no-op (the checkpoint is already at ``total_steps``) that saves the model again."""
     run = run_folder(training)
     checkpoint = run / "checkpoint.pt" if run is not None else None
-    argv = [sys.executable, str(ROOT / "cleanrl_alh" / "td3_alh.py"), "--env-id", training.env_id, "--no-hypothesis",
+    argv = [str(ROOT / "cleanrl_alh" / "td3_alh.py"), "--env-id", training.env_id, "--no-hypothesis",
             "--seed", str(training.seed), "--total-timesteps", str(total_steps),
             "--learning-starts", str(training.learning_starts), "--checkpoint-frequency", str(training.chunk),
             "--eval-frequency", str(training.chunk), "--eval-episodes", str(EVAL_EPISODES), "--save-model",
@@ -384,8 +375,7 @@ def train_chunk(training: Training, total_steps: int) -> float:
     elif run is not None:
         shutil.rmtree(run)  # interrupted before its first checkpoint: nothing to keep
     training.folder.mkdir(parents=True, exist_ok=True)
-    with open(training.folder / "log.txt", "a") as log:
-        code = subprocess.call(argv, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+    code = call_script(argv, training.folder / "log.txt")
     if code != 0:
         raise RuntimeError(f"td3_alh.py failed (exit {code}) training {training.env_id} to {total_steps} steps; "
                            f"see {training.folder / 'log.txt'}")

@@ -51,7 +51,9 @@ ablations alh-bc-no-{detach,localization,adaptation} and alh-no-{...}. Each run 
 A repeated command skips finished runs and resumes unfinished ones from their last checkpoint
 (--checkpoint-frequency). With Ray, every run is one task with --cpus-per-run CPUs (and
 --gpus-per-run GPUs); --results must then be a folder that every node sees, and every node needs
-this repository at the same path with the distribution installed (and, offline, the datasets).
+this repository at the same path with the distribution installed (and, offline, the datasets). A task
+whose worker is lost (killed, out of memory) runs again, up to 3 times, and resumes the
+run's last checkpoint; the lost run's training process dies with its worker.
 """
 
 from __future__ import annotations
@@ -59,14 +61,14 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments import common  # noqa: E402
-from experiments.common import ROOT, run_all, run_dir_inside  # noqa: E402
+from experiments import common
+from experiments.common import ROOT, run_all, run_dir_inside
+from experiments.runs import EVAL
 
 ABLATIONS = ("detach", "localization", "adaptation")
+ABLATION_SETTINGS = tuple(f"no-{a}" for a in ABLATIONS)  # an ablation's name in the variants and the reports
 MODES = {"plain": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"]}
 for _base in ("alh-g", "alh-a"):
     for _ablation in ABLATIONS:
@@ -111,6 +113,9 @@ OFFLINE_PRESETS = {
                           ablation_envs=["halfcheetah"]),
 }
 PRESETS = {**ONLINE_PRESETS, **OFFLINE_PRESETS}
+# A Ray task whose worker dies (killed, out of memory, its node lost) runs again, resuming the run's checkpoint:
+# Ray's default for tasks, stated so that it stays so.
+RAY_TASK_RETRIES = 3
 DEFAULT_CHECKPOINT_FREQUENCY = 5000  # online presets: what the flag defaulted to before the offline grid
 ONLINE_ONLY = ("envs", "variants", "learning_starts", "truncation_as_terminal")
 OFFLINE_ONLY = ("datasets", "methods", "ablations", "ablation_envs", "namespace")
@@ -118,7 +123,7 @@ OFFLINE_ONLY = ("datasets", "methods", "ablations", "ablation_envs", "namespace"
 
 def collect_results(folder: Path) -> None:
     """Keep the evaluation file at the top of the run folder, where aggregate.py reads it."""
-    shutil.copy(run_dir_inside(folder) / "eval.csv", folder / "eval.csv")
+    shutil.copy(run_dir_inside(folder) / EVAL, folder / EVAL)
 
 
 def seed_flags(opts, seed: int) -> list[str]:
@@ -194,6 +199,7 @@ def build_offline_jobs(opts) -> list:
 
 
 def run_on_ray(jobs, opts) -> list:
+    """Run the jobs as Ray tasks, one run each, retried where the worker is lost; returns the failed folders."""
     import cloudpickle
     import ray
 
@@ -204,7 +210,7 @@ def run_on_ray(jobs, opts) -> list:
                  _system_config=system_config)
     cloudpickle.register_pickle_by_value(common)  # workers need no import path for the runner
 
-    @ray.remote(num_cpus=opts.cpus_per_run, num_gpus=opts.gpus_per_run)
+    @ray.remote(num_cpus=opts.cpus_per_run, num_gpus=opts.gpus_per_run, max_retries=RAY_TASK_RETRIES)
     def remote_run(job):
         return common.run_one(*job, finish=collect_results)
 

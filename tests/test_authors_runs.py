@@ -4,7 +4,7 @@ Tables 1 to 4 rebuilt from them by our own aggregation code, and the side-by-sid
 import numpy as np
 import pytest
 
-from experiments import aggregate, authors_runs, sweep
+from experiments import aggregate, authors_runs, authors_tables, offline_report, online_report, sweep
 from tests.conftest import ROOT
 
 # The paper's Table 1 as printed: task -> (ALH-a, ALH-g, TD3, MBPO, DDPG, PPO), each (mean, std).
@@ -59,11 +59,11 @@ def mujoco():
 
 @pytest.fixture(scope="module")
 def offline():
-    return aggregate.as_datasets(authors_runs.offline_runs())
+    return offline_report.as_datasets(authors_runs.offline_runs())
 
 
 def test_mujoco_loader_gives_ten_seeds_to_1m_steps_under_our_variant_names(mujoco):
-    assert set(aggregate.PAPER_TASKS) <= set(mujoco)
+    assert set(authors_tables.PAPER_TASKS) <= set(mujoco)
     assert set(mujoco["HalfCheetah-v3"]) == {"td3-plain", "td3-alh-g", "td3-alh-a", "ddpg-plain", "ddpg-alh-g",
                                              "ddpg-alh-a", "ppo", "mbpo", *[f"td3-alh-{m}-no-{a}" for m in "ga"
                                                                             for a in sweep.ABLATIONS]}
@@ -80,7 +80,7 @@ def test_mujoco_loader_gives_ten_seeds_to_1m_steps_under_our_variant_names(mujoc
 
 def test_offline_loader_names_datasets_and_methods_as_ours(offline):
     assert len(offline) == 15 and all(d.startswith("d4rl/") and d.endswith("-v2") for d in offline)
-    assert aggregate.dataset_env("d4rl/hopper/medium-replay-v2") == "hopper"
+    assert sweep.dataset_env("d4rl/hopper/medium-replay-v2") == "hopper"
     halfcheetah = offline["d4rl/halfcheetah/medium-v2"]
     assert set(halfcheetah) == {"alh-bc", "alh", "td3-bc", "bc", *[f"{b}-no-{a}" for b in ("alh-bc", "alh")
                                                                    for a in sweep.ABLATIONS]}
@@ -106,11 +106,12 @@ def test_case_study_loader_builds_plot_case_study_runs():
 
 
 def test_table1_cells_are_the_papers(mujoco):
-    t1 = aggregate.table1({env: {v: mujoco[env][v] for v in aggregate.PAPER_TABLE1} for env in aggregate.PAPER_TASKS})
+    t1 = online_report.table1({env: {v: mujoco[env][v] for v in authors_tables.PAPER_TABLE1}
+                               for env in authors_tables.PAPER_TASKS})
     for env, cells in PAPER_TABLE1.items():
-        for variant, (mean, std) in zip(aggregate.PAPER_TABLE1, cells, strict=True):
+        for variant, (mean, std) in zip(authors_tables.PAPER_TABLE1, cells, strict=True):
             assert t1[env][variant][:2] == pytest.approx((mean, std), abs=HALF_CENT), (env, variant)
-    averages = [np.mean([t1[env][v][2] for env in t1]) for v in aggregate.PAPER_TABLE1]
+    averages = [np.mean([t1[env][v][2] for env in t1]) for v in authors_tables.PAPER_TABLE1]
     # InvertedPendulum (every policy at 1000) counts 0, as in the paper; without that the averages would be
     # 12.5 higher. The printed averages are still 0.00 to 0.02 below what the files give (listed in the README).
     assert averages == pytest.approx(PAPER_TABLE1_AVERAGES, abs=0.025)
@@ -118,30 +119,30 @@ def test_table1_cells_are_the_papers(mujoco):
 
 
 def test_table2_cells_are_the_papers(mujoco):
-    rows = {(agg, setting): cells for agg, setting, cells in aggregate.table2(mujoco, "HalfCheetah-v3", "td3")}
+    rows = {(agg, setting): cells for agg, setting, cells in online_report.table2(mujoco, "HalfCheetah-v3", "td3")}
     for key, (alh_g, alh_a) in PAPER_TABLE2.items():
         assert (rows[key]["ALH-G"], rows[key]["ALH-A"]) == pytest.approx((alh_g, alh_a), abs=HALF_CENT), key
 
 
 def test_table3_cells_and_average_are_the_papers(offline):
-    t3 = aggregate.table3(offline)
+    t3 = offline_report.table3(offline)
     for name, cells in PAPER_TABLE3.items():
         env, quality = name.split("-", 1)
         for method, cell in zip(OFFLINE_COLUMNS, cells, strict=True):
             assert t3[f"d4rl/{env}/{quality}-v2"][method] == pytest.approx(cell, abs=HALF_CENT), (name, method)
-    averages = dict(aggregate.table3_averages(t3, OFFLINE_COLUMNS))["Avg all"]
+    averages = dict(offline_report.table3_averages(t3, OFFLINE_COLUMNS))["Avg all"]
     assert [averages[m] for m in OFFLINE_COLUMNS] == pytest.approx(PAPER_TABLE3_AVG_ALL, abs=HALF_CENT)
 
 
 def test_table4_average_row_is_the_papers_and_its_max_row_is_what_the_readme_lists(offline):
     for base, column in (("alh-bc", 0), ("alh", 1)):
-        t4 = aggregate.table4(offline, base)[aggregate.ALL_DATASETS]
-        for (agg, setting), printed in aggregate.PAPER_TABLE4.items():
+        t4 = offline_report.table4(offline, base)[offline_report.ALL_DATASETS]
+        for (agg, setting), printed in authors_tables.PAPER_TABLE4.items():
             if agg == "Average":
                 assert t4[(agg, setting)] == pytest.approx(printed[column], abs=HALF_CENT), (base, setting)
     # The printed Max row (36.92, 99.43, 101.43 / 2.56, 114.78, 100.63) is not what the files give with the
     # definition that reproduces the Average row: the README lists these numbers beside the printed ones.
-    files = {base: aggregate.table4(offline, base)[aggregate.ALL_DATASETS] for base in ("alh-bc", "alh")}
+    files = {base: offline_report.table4(offline, base)[offline_report.ALL_DATASETS] for base in ("alh-bc", "alh")}
     assert [files["alh-bc"][("Max", f"no-{a}")] for a in sweep.ABLATIONS] == pytest.approx(
         [41.60, 99.37, 99.05], abs=HALF_CENT)
     assert [files["alh"][("Max", f"no-{a}")] for a in sweep.ABLATIONS] == pytest.approx(
@@ -162,9 +163,10 @@ def test_authors_command_prints_and_writes_every_table(capsys, tmp_path):
 
 
 def test_the_committed_page_is_what_the_authors_command_writes():
-    page = (ROOT / aggregate.AUTHORS_PAGE).read_text()
-    assert page == aggregate.authors_report(), (
-        f"{aggregate.AUTHORS_PAGE} is stale: python experiments/aggregate.py --authors --out {aggregate.AUTHORS_PAGE}")
+    name = authors_tables.AUTHORS_PAGE
+    page = (ROOT / name).read_text()
+    assert page == authors_tables.authors_report(), (
+        f"{name} is stale: python experiments/aggregate.py --authors --out {name}")
     for cell in ("| HalfCheetah-v3 | 7924.09 ± 636.61 | 8508.09 ± 610.20 |",  # Table 1, the paper's ALH-a and ALH-g
                  "| Hopper-v3 | 3431.29 ± 162.91 | 3439.50 ± 145.63 |",
                  "| Avg all | 74.63 | 25.81 | 76.80 | 64.12 |",  # Table 3's Avg All
@@ -172,7 +174,7 @@ def test_the_committed_page_is_what_the_authors_command_writes():
         assert cell in page, cell
     # the header says where the data come from and how to regenerate the page
     assert "(../experiments/reference/authors/README.md)" in page
-    assert f"`python experiments/aggregate.py --authors --out {aggregate.AUTHORS_PAGE}`" in page
+    assert f"`python experiments/aggregate.py --authors --out {authors_tables.AUTHORS_PAGE}`" in page
 
 
 def seeds(*curves, steps=(0, 50, 100)):
@@ -183,15 +185,15 @@ def test_comparison_steps_are_fractions_of_our_budget_that_both_evaluated():
     ours = {"td3-plain": seeds([0, 1, 2, 3], steps=(25, 50, 75, 100))}
     theirs = {"td3-plain": seeds([0, 1, 2, 3, 4], steps=(0, 25, 50, 100, 150))}
     # shared steps 25, 50, 100 (75 is not theirs): 1/3, 2/3 and all of 100 are nearest 25, 50 and 100
-    assert aggregate.comparison_steps(ours, theirs) == [25, 50, 100]
-    assert aggregate.comparison_steps(ours, {"td3-plain": seeds([0, 1], steps=(0, 500))}) == []
+    assert online_report.comparison_steps(ours, theirs) == [25, 50, 100]
+    assert online_report.comparison_steps(ours, {"td3-plain": seeds([0, 1], steps=(0, 500))}) == []
 
 
 def test_side_by_side_online_table_on_hand_made_runs():
     runs = {"EnvA-v4": {"td3-plain": seeds([0, 10, 20], [0, 20, 40]), "td3-alh-a": seeds([0, 30, 60], [0, 50, 80])}}
     authors = {"EnvA-v3": {"td3-plain": seeds([0, 5, 10], [0, 5, 10], [0, 5, 10]),
                            "td3-alh-a": seeds([0, 5, 10], [0, 5, 10], [0, 5, 30]), "ppo": seeds([0, 0, 0])}}
-    lines = aggregate.authors_comparison_lines(runs, authors)
+    lines = online_report.authors_comparison_lines(runs, authors)
     rows = [line for line in lines if line.startswith("| EnvA")]
     # shared steps 50 and 100 (1/3 and 2/3 of 100 are both nearest 50); at 100: ours plain [20, 40], alh-a [60, 80]
     assert rows[-2].startswith("| EnvA-v4 | td3-alh-a | 100 | 70.0 ± 10.0 (2) | 16.7 ± 9.4 (3) | 40.0 [")
@@ -200,10 +202,10 @@ def test_side_by_side_online_table_on_hand_made_runs():
     lo, hi = (float(x) for x in ours_ci.split("[")[1].rstrip("]").split(", "))
     assert 20 <= lo <= 40 <= hi <= 60
     assert "EnvA-v4 beside their EnvA-v3" in lines[-1]
-    assert aggregate.authors_comparison_lines({"Other-v4": runs["EnvA-v4"]}, authors) == []
+    assert online_report.authors_comparison_lines({"Other-v4": runs["EnvA-v4"]}, authors) == []
     # variants they did not run (SAC's sweep): our cells and differences, '–' for theirs
     sac = {"sac-plain": seeds([0, 10, 20], [0, 20, 40]), "sac-alh-a": seeds([0, 30, 60], [0, 50, 80])}
-    rows = [line for line in aggregate.authors_comparison_lines({"EnvA-v4": sac}, authors) if line.startswith("| ")]
+    rows = [line for line in online_report.authors_comparison_lines({"EnvA-v4": sac}, authors) if line.startswith("| ")]
     assert rows[-1] == "| EnvA-v4 | sac-plain | 100 | 30.0 ± 10.0 (2) | – | – | – |"
     assert rows[-2].startswith("| EnvA-v4 | sac-alh-a | 100 | 70.0 ± 10.0 (2) | – | 40.0 [")
     assert rows[-2].endswith("] | – |")
@@ -213,9 +215,9 @@ def test_side_by_side_offline_table_on_hand_made_runs():
     runs = {"alh-small/hopper/medium-v0": {"td3-bc": seeds([0, 10, 20], [0, 30, 20])}}
     authors = {"d4rl/hopper/medium-v2": {"td3-bc": seeds([0, 40, 90, 70], [0, 60, 70, 90], steps=(0, 50, 100, 150))},
                "d4rl/hopper/random-v2": {"td3-bc": seeds([1, 1, 1, 1], steps=(0, 50, 100, 150))}}
-    lines = aggregate.offline_authors_lines(runs, authors)
+    lines = offline_report.offline_authors_lines(runs, authors)
     # ours: mean curve [0, 20, 20], best first at 50 ([10, 30]); theirs: [0, 50, 80, 80], best at 100 ([90, 70])
     assert ("| alh-small/hopper/medium-v0 | TD3+BC | 20.00 ± 10.00 | d4rl/hopper/medium-v2 | 80.00 ± 10.00 "
             "| 80.00 ± 10.00 (step 100) |") in lines
     assert any("Their datasets are D4RL's -v2" in line for line in lines)
-    assert aggregate.authors_dataset("alh-small/walker2d/medium-v0", authors) is None
+    assert authors_runs.authors_dataset("alh-small/walker2d/medium-v0", authors) is None

@@ -7,7 +7,16 @@ import pytest
 import torch
 
 from envs import value_curve
-from experiments import case_study, common, plot_case_study
+from experiments import (
+    case_study,
+    case_study_figures,
+    case_study_report,
+    case_study_runs,
+    common,
+    figures,
+    plot_case_study,
+    stats,
+)
 from tests.conftest import episode_states
 
 FILES_WRITTEN = ["authors_curves.png", "eval_returns.png", "results.md", "state_distribution_bias.png",
@@ -113,11 +122,11 @@ def test_reuse_copies_only_runs_finished_with_the_same_config_and_ignores_output
 
 def test_near_480_is_the_band_of_the_authors_histogram_bins_within_30_of_480():
     edges = np.linspace(-10, 610, 100)  # their 99 bins; bins 73 to 82 have centres in [450, 510]
-    assert plot_case_study.NEAR_BAND == pytest.approx((edges[73], edges[83]))
-    assert plot_case_study.NEAR_BAND == pytest.approx((447.1717, 509.7980), abs=1e-4)
+    assert case_study_runs.NEAR_BAND == pytest.approx((edges[73], edges[83]))
+    assert case_study_runs.NEAR_BAND == pytest.approx((447.1717, 509.7980), abs=1e-4)
     states = np.array([447.2, 480.0, 509.7, 509.8, 447.1, 0.0])
-    assert plot_case_study.fraction_near_maximum(states) == pytest.approx(0.5)
-    assert plot_case_study.fraction_near_maximum(states, band=(440.0, 520.0)) == pytest.approx(5 / 6)
+    assert case_study_runs.fraction_near_maximum(states) == pytest.approx(0.5)
+    assert case_study_runs.fraction_near_maximum(states, band=(440.0, 520.0)) == pytest.approx(5 / 6)
 
 
 def at_480(near, total=10):
@@ -126,20 +135,20 @@ def at_480(near, total=10):
 
 
 def near(states_by_step):
-    return {step: plot_case_study.fraction_near_maximum(x) for step, x in states_by_step.items()}
+    return {step: case_study_runs.fraction_near_maximum(x) for step, x in states_by_step.items()}
 
 
 def test_arrival_is_the_first_step_whose_fraction_reaches_the_threshold():
     states = {300: at_480(9), 100: at_480(4), 200: at_480(6), 400: at_480(0)}  # order of the keys does not matter
-    assert plot_case_study.arrival_step(near(states)) == 200
-    assert plot_case_study.arrival_step(near(states), threshold=0.9) == 300
-    assert plot_case_study.arrival_step(near(states), threshold=0.95) is None
+    assert case_study_runs.arrival_step(near(states)) == 200
+    assert case_study_runs.arrival_step(near(states), threshold=0.9) == 300
+    assert case_study_runs.arrival_step(near(states), threshold=0.95) is None
 
 
 def test_arrival_counts_exactly_half_and_never_arrives_below_it():
-    assert plot_case_study.arrival_step(near({100: at_480(4), 200: at_480(5), 300: at_480(10)})) == 200
-    assert plot_case_study.arrival_step(near({100: at_480(49, 100), 200: at_480(2, 5)})) is None
-    assert plot_case_study.arrival_step(near({100: np.array([447.0, 510.0])})) is None  # outside the band
+    assert case_study_runs.arrival_step(near({100: at_480(4), 200: at_480(5), 300: at_480(10)})) == 200
+    assert case_study_runs.arrival_step(near({100: at_480(49, 100), 200: at_480(2, 5)})) is None
+    assert case_study_runs.arrival_step(near({100: np.array([447.0, 510.0])})) is None  # outside the band
 
 
 @pytest.mark.parametrize(("successes", "n", "low", "high"), [
@@ -152,13 +161,13 @@ def test_arrival_counts_exactly_half_and_never_arrives_below_it():
 ])
 def test_wilson_interval_matches_hand_computed_values(successes, n, low, high):
     # the interval without continuity correction (scipy's "wilson"; its "wilsoncc" gives [0.081, 0.646] for 3 of 10)
-    assert plot_case_study.wilson_interval(successes, n) == pytest.approx((low, high), abs=1e-5)
+    assert stats.wilson_interval(successes, n) == pytest.approx((low, high), abs=1e-5)
 
 
 def test_wilson_interval_rejects_impossible_counts():
     for successes, n in [(0, 0), (3, 2), (-1, 5)]:
         with pytest.raises(ValueError):
-            plot_case_study.wilson_interval(successes, n)
+            stats.wilson_interval(successes, n)
 
 
 @pytest.mark.parametrize("counts, p", [
@@ -172,7 +181,7 @@ def test_wilson_interval_rejects_impossible_counts():
     ((7, 30, 0, 30), math.comb(30, 7) / math.comb(60, 7)),
 ])
 def test_fisher_one_sided_matches_hand_computed_tails(counts, p):
-    assert plot_case_study.fisher_one_sided(*counts) == pytest.approx(p, abs=1e-12)
+    assert stats.fisher_one_sided(*counts) == pytest.approx(p, abs=1e-12)
 
 
 @pytest.mark.parametrize("counts, p", [
@@ -188,29 +197,29 @@ def test_fisher_one_sided_matches_hand_computed_tails(counts, p):
     ((5, 5, 0, 10), 1 / 3003),
 ])
 def test_fisher_two_sided_matches_hand_computed_sums(counts, p):
-    assert plot_case_study.fisher_two_sided(*counts) == pytest.approx(p, abs=1e-12)
+    assert stats.fisher_two_sided(*counts) == pytest.approx(p, abs=1e-12)
 
 
 def test_fisher_one_sided_rejects_impossible_counts():
     for counts in [(1, 0, 0, 5), (3, 2, 0, 5), (0, 5, 6, 5)]:
         with pytest.raises(ValueError):
-            plot_case_study.fisher_one_sided(*counts)
+            stats.fisher_one_sided(*counts)
 
 
 def test_summary_steps_follow_the_budget_of_the_data():
-    assert plot_case_study.summary_steps(list(range(5000, 100_001, 5000))) == [50_000, 75_000, 100_000]
-    assert plot_case_study.summary_steps(list(range(5000, 2_000_001, 5000))) == [1_000_000, 1_500_000, 2_000_000]
-    assert plot_case_study.summary_steps([300, 600]) == [300, 600]
+    assert case_study_report.summary_steps(list(range(5000, 100_001, 5000))) == [50_000, 75_000, 100_000]
+    assert case_study_report.summary_steps(list(range(5000, 2_000_001, 5000))) == [1_000_000, 1_500_000, 2_000_000]
+    assert case_study_report.summary_steps([300, 600]) == [300, 600]
 
 
 def test_pooled_evaluations_keep_every_state_and_centre_their_columns():
     states = {step: np.full(2, float(step)) for step in (100, 200, 300, 400, 500)}
-    pooled = plot_case_study.pool_evaluations(states, max_columns=2)
+    pooled = case_study_figures.pool_evaluations(states, max_columns=2)
     assert list(pooled) == [200.0, 450.0]
     np.testing.assert_array_equal(pooled[450.0], [400, 400, 500, 500])
-    unpooled = plot_case_study.pool_evaluations(states)  # 5 columns fit: nothing pooled
+    unpooled = case_study_figures.pool_evaluations(states)  # 5 columns fit: nothing pooled
     assert list(unpooled) == list(states) and all(np.array_equal(unpooled[s], states[s]) for s in states)
-    np.testing.assert_array_equal(plot_case_study.step_edges([100, 200, 300]), [50, 150, 250, 350])
+    np.testing.assert_array_equal(case_study_figures.step_edges([100, 200, 300]), [50, 150, 250, 350])
 
 
 STEPS = [100, 200, 300, 400]
@@ -258,7 +267,7 @@ def fake_results(tmp_path):
 
 
 def test_tables_on_a_hand_made_results_folder(fake_results):
-    markdown = plot_case_study.results_markdown(plot_case_study.load_results(fake_results))
+    markdown = case_study_report.results_markdown(case_study_runs.load_results(fake_results))
     sections = markdown.split("## ")[1:]
     assert [s.splitlines()[0] for s in sections] == [
         "Arrival at s = 480, per seed", "Arrival rate over seeds", "Return and time near s = 480 at fixed steps",
@@ -335,7 +344,7 @@ def test_the_authors_runs_sit_beside_ours_in_every_table(fake_results):
                                      fake_authors_run(1, [0, 0, 0, 0, 0, 6], -5.0, 300.0)],
                ("alh-a", "non-bias"): [fake_authors_run(0, [0, 1, 5, 1, 1, 1], 1.0, 480.0)],
                ("alh-g", "non-bias"): [fake_authors_run(0, [9] * 6, 2.0, 480.0)]}  # no run of ours: left out
-    markdown = plot_case_study.results_markdown(plot_case_study.load_results(fake_results), authors)
+    markdown = case_study_report.results_markdown(case_study_runs.load_results(fake_results), authors)
     sections = {s.splitlines()[0]: [line for line in s.splitlines() if line.startswith("|")]
                 for s in markdown.split("## ")[1:]}
     assert "Arrival rate: ours against the authors' runs" in sections
@@ -428,9 +437,9 @@ def test_input_scale_table_and_runs_stopped_on_a_non_finite_loss(tmp_path):
                                               ("alh-g-scaled", 1, [6, 6, 6, 6], None),
                                               ("sac", 1, [0, 5, 5, 5], None), ("sac-raw", 1, [0, 6], 250)]:
         write_fake_run(results, agent, "non-bias", seed, near_counts, -1.0, stopped=stopped)
-    runs = plot_case_study.load_results(results)
+    runs = case_study_runs.load_results(results)
     assert [r["stopped"] for r in runs[("sac-raw", "non-bias")]] == [250]
-    markdown = plot_case_study.results_markdown(runs)
+    markdown = case_study_report.results_markdown(runs)
     sections = {s.splitlines()[0]: [line for line in s.splitlines() if line.startswith("|")]
                 for s in markdown.split("## ")[1:]}
     # the stopped run arrived at 200 before its stop, and counts as not arrived
@@ -457,9 +466,9 @@ def test_input_scale_table_and_runs_stopped_on_a_non_finite_loss(tmp_path):
 
 
 def test_figures_draw_no_panel_for_an_agent_without_runs_under_a_scheme(fake_results):
-    runs = plot_case_study.load_results(fake_results)  # non-bias: TD3, ALH-a; bias: ALH-g, ALH-a
-    fig, groups = plot_case_study.scheme_agent_grid(runs, "title")
+    runs = case_study_runs.load_results(fake_results)  # non-bias: TD3, ALH-a; bias: ALH-g, ALH-a
+    fig, groups = case_study_figures.scheme_agent_grid(runs, "title")
     assert [(agent, scheme) for _, agent, scheme, _ in groups] == [
         ("td3", "non-bias"), ("alh-a", "non-bias"), ("alh-g", "bias"), ("alh-a", "bias")]
     assert sum(ax.axison for ax in fig.axes) == 4  # a 2 x 2 grid: no empty panel for bias TD3
-    plot_case_study.plt.close(fig)
+    figures.plt.close(fig)

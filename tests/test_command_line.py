@@ -13,7 +13,8 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from cleanrl_alh.run_files import ConfigError, open_writer, parse_command_line, save_atomically
+from cleanrl_alh import run_plumbing
+from cleanrl_alh.run_plumbing import ConfigError, open_writer, parse_command_line, save_atomically
 from tests.conftest import ONLINE_SCRIPTS, ROOT, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -47,7 +48,7 @@ def interrupted_run(script, tmp_path, monkeypatch, **overrides):
 
     with monkeypatch.context() as patch:
         patch.setattr(script, "evaluate", stopping)
-        patch.setattr(script, "open_writer", recorded_writer)
+        patch.setattr(run_plumbing, "open_writer", recorded_writer)
         with pytest.raises(KeyboardInterrupt):
             script.main(args)
     # the interpreter's exit flushes and closes it after a real Ctrl-C; here the test process goes on, and a

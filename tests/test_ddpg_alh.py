@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from cleanrl_alh.run_plumbing import ConfigError
 from tests.conftest import (
     ROOT,
     CommandLine,
@@ -48,13 +49,13 @@ def adam_steps(optimizer_state):
 
 def test_script_is_standalone():
     """A researcher copies ddpg_alh.py alone into a project with this distribution installed: from here it
-    may import only the plug-in (alh_wrappers) and the shared run plumbing (run_files), which imports the
+    may import only the plug-in (alh_wrappers) and the shared run plumbing (run_plumbing), which imports the
     project's envs package only for MultiNormEnv-v0, so that the copy runs beside a project's own envs package."""
     tree = ast.parse(SCRIPT.read_text())
     modules = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
     modules |= {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
     ours = {m for m in modules if m.split(".")[0] in {"alh_wrappers", "envs", "cleanrl_alh", "td3_alh", "tests"}}
-    assert ours == {"alh_wrappers", "cleanrl_alh.run_files"}
+    assert ours == {"alh_wrappers", "cleanrl_alh.run_plumbing"}
 
 
 def test_args_are_cleanrl_ddpg_defaults_without_td3_fields(ddpg):
@@ -162,9 +163,9 @@ def test_smoke_run_on_multinorm(ddpg, tmp_path, monkeypatch, variant):
                 "hypothesis/diversity", "hypothesis/h0_distance", "hypothesis/h0_norm"]:
         assert tag in tags, tag
     assert tags["hypothesis/h0_norm"][-1] > 0
-    assert adam_steps(ckpt["hypothesis_model"]["optimizer"]) == {WEAK_MODEL_UPDATES}
-    assert adam_steps(ckpt["hypothesis_model"]["h0_optimizer"]) == {WEAK_MODEL_UPDATES}
-    assert saved["hypothesis_model"]["parameters"]["h0"].norm() > 0
+    assert adam_steps(ckpt["hypothesis_optimizers"]["optimizer"]) == {WEAK_MODEL_UPDATES}
+    assert adam_steps(ckpt["hypothesis_optimizers"]["h0_optimizer"]) == {WEAK_MODEL_UPDATES}
+    assert saved["hypothesis_model"]["h0"].norm() > 0
     assert saved["last_eval_h"].shape == (args.hypothesis_dim,)
     n_encoder_params = 6
 
@@ -240,8 +241,8 @@ def test_resume_gives_identical_evaluations(ddpg, tmp_path, env_id):
     for net in ["actor", "qf1", "target_actor", "qf1_target"]:
         for name, value in a[net].items():
             assert torch.equal(value, b[net][name]), (net, name)
-    for name, value in a["hypothesis_model"]["parameters"].items():
-        assert torch.equal(value, b["hypothesis_model"]["parameters"][name]), name
+    for name, value in a["hypothesis_model"].items():
+        assert torch.equal(value, b["hypothesis_model"][name]), name
 
 
 def test_value_curves_of_the_one_critic_change_nothing_else(ddpg, tmp_path):
@@ -258,11 +259,11 @@ def test_value_curves_of_the_one_critic_change_nothing_else(ddpg, tmp_path):
 def test_resume_refuses_other_algorithm_flags_and_other_scripts(ddpg, tmp_path):
     ddpg.main(tiny_args(ddpg, tmp_path, total_timesteps=150, checkpoint_frequency=150, save_model=False))
     ckpt = run_dir_of(tmp_path) / "checkpoint.pt"
-    with pytest.raises(ddpg.ConfigError, match="--gamma"):
+    with pytest.raises(ConfigError, match="--gamma"):
         ddpg.main(tiny_args(ddpg, tmp_path, total_timesteps=300, gamma=0.5, resume=str(ckpt)))
     td3_ckpt = tmp_path / "td3.pt"
     torch.save({"script": "td3_alh", "args": {}, "actor": {}, "step": 1, "envs": {}}, td3_ckpt)
-    with pytest.raises(ddpg.ConfigError, match="is not a ddpg_alh.py checkpoint"):
+    with pytest.raises(ConfigError, match="is not a ddpg_alh.py checkpoint"):
         ddpg.main(tiny_args(ddpg, tmp_path, resume=str(td3_ckpt)))
 
 
@@ -291,7 +292,7 @@ def test_evaluate_checkpoint_reports_mean_and_std(ddpg, trained, capsys):
     assert f"mean return {np.mean(adaptive):.2f} +- {np.std(adaptive):.2f}" in out
     assert len(adaptive) == len(fixed) == 3
     # a training checkpoint holds pickled envs: --evaluate-checkpoint loads only safe model files
-    with pytest.raises(ddpg.ConfigError, match="holds pickled objects .* --save-model"):
+    with pytest.raises(ConfigError, match="holds pickled objects .* --save-model"):
         ddpg.evaluate_checkpoint(ddpg.Args(evaluate_checkpoint=str(ckpt_path), eval_episodes=3, cuda=False))
 
 
@@ -308,25 +309,25 @@ def test_nan_loss_stops_with_loss_name_and_step_and_keeps_checkpoint(ddpg, tmp_p
 
 def test_optional_extras_missing_are_clear_errors(ddpg, tmp_path):
     if importlib.util.find_spec("moviepy") is None:
-        with pytest.raises(ddpg.ConfigError, match="--capture-video needs moviepy"):
+        with pytest.raises(ConfigError, match="--capture-video needs moviepy"):
             ddpg.main(tiny_args(ddpg, tmp_path, capture_video=True))
     if importlib.util.find_spec("wandb") is None:
-        with pytest.raises(ddpg.ConfigError, match="--track needs wandb"):
+        with pytest.raises(ConfigError, match="--track needs wandb"):
             ddpg.main(tiny_args(ddpg, tmp_path, track=True))
 
 
 def test_corrupt_or_missing_checkpoint_for_evaluation_is_a_clear_error(ddpg, tmp_path):
     bad = tmp_path / "checkpoint.pt"
     bad.write_bytes(b"\x00not a checkpoint at all")
-    with pytest.raises(ddpg.ConfigError, match="the file is corrupt or not a checkpoint"):
+    with pytest.raises(ConfigError, match="the file is corrupt or not a checkpoint"):
         ddpg.evaluate_checkpoint(ddpg.Args(evaluate_checkpoint=str(bad), cuda=False))
-    with pytest.raises(ddpg.ConfigError, match="does not exist"):
+    with pytest.raises(ConfigError, match="does not exist"):
         ddpg.evaluate_checkpoint(ddpg.Args(evaluate_checkpoint=str(tmp_path / "missing.pt"), cuda=False))
 
 
 def test_non_positive_values_are_caught_in_process(ddpg, tmp_path):
     for field in ["total_timesteps", "buffer_size", "eval_episodes", "delta_mem", "hypothesis_hidden_dim"]:
-        with pytest.raises(ddpg.ConfigError, match=field.replace("_", "-")):
+        with pytest.raises(ConfigError, match=field.replace("_", "-")):
             ddpg.check_args(replace(tiny_args(ddpg, tmp_path), **{field: 0}))
 
 

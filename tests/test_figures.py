@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt
 import pytest
 from matplotlib.text import Text
 
-from experiments import aggregate, plot_case_study
+from experiments import aggregate, case_study_figures, plot_case_study, sweep_figures
 from tests.test_case_study import FAKE_RUNS, write_fake_run
 from tests.test_offline_sweep import ABLATED, CURVES, write_curves
 from tests.test_offline_sweep import write_run as write_offline_run
@@ -25,9 +25,8 @@ KEYED = ("curves_", "ablations_", "offline_", "value_curves", "authors_curves") 
 def figures(monkeypatch):
     """{file name: figure} of every figure the plotting code saves, kept open instead of written."""
     drawn = {}
-    monkeypatch.setattr(aggregate, "save_figure", lambda fig, path: drawn.setdefault(path.name, (fig, aggregate.DPI)))
-    monkeypatch.setattr(plot_case_study, "save_png",
-                        lambda fig, path: drawn.setdefault(path.name, (fig, plot_case_study.DPI)))
+    for module in (sweep_figures, case_study_figures):  # the two that write figures, by figures.save_png
+        monkeypatch.setattr(module, "save_png", lambda fig, path, style: drawn.setdefault(path.name, (fig, style.dpi)))
     yield drawn
     for fig, _ in drawn.values():
         plt.close(fig)

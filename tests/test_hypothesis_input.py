@@ -9,7 +9,7 @@ import torch
 
 import envs  # noqa: F401  (registers MultiNormEnv-v0)
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
-from cleanrl_alh.run_files import BoundedObsScaling, ConfigError, HypothesisInput, hypothesis_input
+from cleanrl_alh.run_plumbing import BoundedObsScaling, ConfigError, HypothesisInput, hypothesis_input
 from tests.conftest import UNAVOIDABLE_CHECK_ENV_WARNINGS, check_env_strict, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,

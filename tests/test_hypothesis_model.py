@@ -109,12 +109,12 @@ def test_diversity_term_pushes_hypotheses_away_from_h0(monkeypatch):
 def test_h0_update_changes_h0_and_nothing_else():
     m = make_model(h0_learning_rate=1e-2)
     x = m.tuples(*batch())
-    others = copy.deepcopy({k: v for k, v in m.state_dict()["parameters"].items() if k != "h0"})
+    others = copy.deepcopy({k: v for k, v in m.state_dict().items() if k != "h0"})
     h0_before = m.h0.detach().clone()
     distance = m.h0_update(x)
     assert distance.ndim == 0 and not distance.requires_grad
     assert not torch.equal(m.h0.detach(), h0_before)
-    for name, value in m.state_dict()["parameters"].items():
+    for name, value in m.state_dict().items():
         if name != "h0":
             assert torch.equal(value, others[name]), name
     assert all(p.grad is None for p in m.denoiser.parameters())
@@ -151,15 +151,18 @@ def test_weak_model_learning_lowers_reconstruction_distance(distance):
     assert after < 0.5 * before, (before, after)
 
 
-def test_state_dict_round_trip_restores_training_exactly():
+def test_state_dict_and_optimizer_state_dict_round_trip_restores_training_exactly():
     m = make_model()
     for _ in range(5):
         m.weak_model_update(*batch())
     restored = HypothesisModel(obs_dim=3, action_dim=2, hypothesis_dim=8, hidden_dim=16)
     buffer = io.BytesIO()
-    torch.save(m.state_dict(), buffer)  # through bytes, as a checkpoint file would
+    # through bytes, as a checkpoint file would
+    torch.save({"model": m.state_dict(), "optimizers": m.optimizer_state_dict()}, buffer)
     buffer.seek(0)
-    restored.load_state_dict(torch.load(buffer))
+    saved = torch.load(buffer)
+    restored.load_state_dict(saved["model"])
+    restored.load_optimizer_state_dict(saved["optimizers"])
     x = m.tuples(*batch(seed=9))
     torch.testing.assert_close(restored.set_hypothesis(x), m.set_hypothesis(x), atol=0, rtol=0)
     torch.testing.assert_close(restored.h0, m.h0, atol=0, rtol=0)
@@ -173,11 +176,22 @@ def test_state_dict_round_trip_restores_training_exactly():
     torch.testing.assert_close(restored.h0, m.h0, atol=0, rtol=0)
 
 
-def test_state_dict_as_a_submodule_holds_parameters_only():
+def test_state_dict_keeps_torchs_contract_and_files_of_the_older_layout_still_load():
+    m = make_model()
+    for _ in range(3):
+        m.weak_model_update(*batch())
+    state = m.state_dict()
+    # torch's contract: one flat mapping of the parameters, no optimiser inside; a parent module sees the same
+    assert set(state) == {name for name, _ in m.named_parameters()} and all(torch.is_tensor(v) for v in state.values())
     parent = torch.nn.Module()
-    parent.hyp = make_model()
-    keys = set(parent.state_dict())
-    assert "hyp.h0" in keys and "hyp.encoder.0.weight" in keys
+    parent.hyp = m
+    assert {k.removeprefix("hyp.") for k in parent.state_dict()} == set(state)
+    # the layout of files written before: {"parameters", "optimizer", "h0_optimizer"} loads, optimisers included
+    older = {"parameters": state, **m.optimizer_state_dict()}
+    restored = HypothesisModel(obs_dim=3, action_dim=2, hypothesis_dim=8, hidden_dim=16)
+    restored.load_state_dict(older)
+    torch.testing.assert_close(restored.h0, m.h0, atol=0, rtol=0)
+    assert restored.h0_optimizer.state_dict()["state"][0]["step"] == 3
 
 
 def test_bad_constructor_arguments():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from cleanrl_alh.run_files import BoundedObsScaling, obs_scaling
+from cleanrl_alh.run_plumbing import BoundedObsScaling, obs_scaling
 from envs import VALUE_GRID, value_curve
 from tests.conftest import UNAVOIDABLE_CHECK_ENV_WARNINGS, check_env_strict, run_dir_of
 

@@ -1,4 +1,4 @@
-"""The offline grid (paper App. C) of sweep.py and its tables in aggregate.py, without running the agent:
+"""The offline grid (paper App. C) of sweep.py and its report (offline_report.py), without running the agent:
 job building is checked on its argv, folders and configs; the aggregation on hand-made eval.csv files."""
 
 import math
@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from experiments import aggregate, common, sweep
+from experiments import aggregate, common, offline_report, stats, sweep
+from experiments.runs import RETURN, SCORE, sweep_curves, value_column
 
 
 def offline_jobs(tmp_path, *flags):
@@ -145,29 +146,29 @@ def write_curves(results, curves, **kwargs):
 
 
 def test_table3_best_of_the_seed_mean_and_its_averages_known_by_hand(tmp_path):
-    runs = aggregate.as_datasets(aggregate.load(write_curves(tmp_path, CURVES)))
+    runs = offline_report.as_datasets(sweep_curves(write_curves(tmp_path, CURVES)))
     assert list(runs) == [RANDOM, MEDIUM, WALKER]  # environment, then D4RL quality order
-    t3 = aggregate.table3(runs)
+    t3 = offline_report.table3(runs)
     assert t3[MEDIUM] == {"alh-bc": pytest.approx((60, 10)), "td3-bc": pytest.approx((55, 5))}
     assert t3[RANDOM] == {"alh-bc": pytest.approx((4, 1)), "td3-bc": pytest.approx((5, 0))}
     assert t3[WALKER] == {"alh-bc": pytest.approx((30, 0)), "td3-bc": pytest.approx((30, 10))}
-    averages = dict(aggregate.table3_averages(t3, ["alh-bc", "td3-bc"]))
+    averages = dict(offline_report.table3_averages(t3, ["alh-bc", "td3-bc"]))
     assert averages["Avg hopper"] == pytest.approx({"alh-bc": 32, "td3-bc": 30})
     assert averages["Avg walker2d"] == pytest.approx({"alh-bc": 30, "td3-bc": 30})
     assert averages["Avg all"] == pytest.approx({"alh-bc": 94 / 3, "td3-bc": 30})
 
 
 def test_final_score_iqm_and_probability_of_improvement_known_by_hand(tmp_path):
-    runs = aggregate.as_datasets(aggregate.load(write_curves(tmp_path, CURVES)))
-    finals = aggregate.by_variant(aggregate.final_values(runs))  # normalised already: no min-max
+    runs = offline_report.as_datasets(sweep_curves(write_curves(tmp_path, CURVES)))
+    finals = offline_report.by_variant(stats.final_values(runs))  # normalised already: no min-max
     np.testing.assert_allclose(finals["td3-bc"][MEDIUM], [60, 50])
     # alh-bc finals [40, 40, 3, 5, 30, 30]: the middle four of the sorted six are 5, 30, 30, 40
-    iqm, lo, hi = aggregate.iqm_with_ci(finals["alh-bc"])
+    iqm, lo, hi = stats.iqm_with_ci(finals["alh-bc"])
     assert iqm == pytest.approx(26.25) and lo <= iqm <= hi
-    assert aggregate.iqm_with_ci(finals["td3-bc"])[0] == pytest.approx(28.75)  # 5, 20, 40, 50 of [5, 5, 20, 40, 50, 60]
+    assert stats.iqm_with_ci(finals["td3-bc"])[0] == pytest.approx(28.75)  # 5, 20, 40, 50 of [5, 5, 20, 40, 50, 60]
     # P(alh-bc > td3-bc): medium [40, 40] vs [60, 50] 0; random [3, 5] vs [5, 5] two ties of four 0.25;
     # walker [30, 30] vs [40, 20] 0.5; mean 0.25
-    p, lo, hi = aggregate.improvement_with_ci(finals["alh-bc"], finals["td3-bc"])
+    p, lo, hi = stats.improvement_with_ci(finals["alh-bc"], finals["td3-bc"])
     assert p == pytest.approx(0.25) and lo <= p <= hi
 
 
@@ -195,15 +196,15 @@ ABLATED = {
 
 def test_table4_percent_of_the_full_alh_bc_known_by_hand(tmp_path):
     results = write_curves(tmp_path / "results", {**CURVES, **ABLATED})
-    t4 = aggregate.table4(aggregate.as_datasets(aggregate.load(results)))
-    assert list(t4) == [MEDIUM, WALKER, aggregate.ALL_DATASETS]  # the random dataset has no ablation
+    t4 = offline_report.table4(offline_report.as_datasets(sweep_curves(results)))
+    assert list(t4) == [MEDIUM, WALKER, offline_report.ALL_DATASETS]  # the random dataset has no ablation
     assert t4[MEDIUM][("Max", "our")] == pytest.approx(100)
     assert t4[MEDIUM][("Max", "no-detach")] == pytest.approx(100 * 20 / 60)
     assert t4[MEDIUM][("Average", "no-detach")] == pytest.approx(100 * (50 / 3) / 40)
     assert t4[WALKER][("Max", "no-adaptation")] == pytest.approx(150)
     assert t4[WALKER][("Average", "no-adaptation")] == pytest.approx(150)
-    assert t4[aggregate.ALL_DATASETS][("Max", "no-detach")] == pytest.approx(100 * 20 / 60)  # one dataset has it
-    assert list(t4[aggregate.ALL_DATASETS]) == [("Max", "our"), ("Max", "no-detach"), ("Max", "no-adaptation"),
+    assert t4[offline_report.ALL_DATASETS][("Max", "no-detach")] == pytest.approx(100 * 20 / 60)  # one dataset has it
+    assert list(t4[offline_report.ALL_DATASETS]) == [("Max", "our"), ("Max", "no-detach"), ("Max", "no-adaptation"),
                                    ("Average", "our"), ("Average", "no-detach"), ("Average", "no-adaptation")]
     out = tmp_path / "out"
     aggregate.main(["--results", str(results), "--out", str(out)])
@@ -218,7 +219,7 @@ def test_raw_return_fallback_without_reference_scores(tmp_path):
     curves = {key: seeds for key, seeds in CURVES.items() if key[0] == MEDIUM}
     results = write_curves(tmp_path / "results", curves, with_scores=False)
     write_run(results, RANDOM, "alh-bc", 1, [1, 2, 3])  # one run with scores does not make a mix
-    assert aggregate.value_column(results) == aggregate.RETURN
+    assert value_column(results) == RETURN
     out = tmp_path / "out"
     aggregate.main(["--results", str(results), "--out", str(out)])
     text = (out / "results.md").read_text()
@@ -234,13 +235,13 @@ def test_raw_return_fallback_without_reference_scores(tmp_path):
 def test_online_folders_are_not_taken_for_offline(tmp_path):
     (tmp_path / "Hopper-v4__td3-plain__seed1").mkdir()
     runs = {"Hopper-v4": {"td3-plain": {}}, "alh-small.hopper.random-v0": {"td3-bc": {}}}
-    assert not aggregate.is_offline(runs, aggregate.RETURN)
-    assert aggregate.is_offline({"alh-small.hopper.random-v0": {"td3-bc": {}}}, aggregate.RETURN)
-    assert aggregate.is_offline(runs, aggregate.SCORE)
+    assert not offline_report.is_offline(runs, RETURN)
+    assert offline_report.is_offline({"alh-small.hopper.random-v0": {"td3-bc": {}}}, RETURN)
+    assert offline_report.is_offline(runs, SCORE)
 
 
 def test_single_run_strata_have_no_bootstrap_interval():
-    point, lo, hi = aggregate.iqm_with_ci({"a": np.array([1.0]), "b": np.array([2.0, 3.0])})
+    point, lo, hi = stats.iqm_with_ci({"a": np.array([1.0]), "b": np.array([2.0, 3.0])})
     assert point == pytest.approx(2.0) and math.isnan(lo) and math.isnan(hi)
 
 

@@ -14,6 +14,7 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from cleanrl_alh.run_plumbing import ConfigError
 from tests.conftest import ROOT, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -40,7 +41,7 @@ def test_every_numeric_flag_refuses_a_bad_value_in_one_sentence(script, tmp_path
     for name, is_float in walked:
         for bad in ([-1.0, math.nan] if is_float else [-1]):
             args = tiny_args(script, tmp_path, **{name: bad})
-            with pytest.raises(script.ConfigError) as error:
+            with pytest.raises(ConfigError) as error:
                 script.check_args(args)
             message = str(error.value)
             assert "\n" not in message and f"--{name.replace('_', '-')}" in message, (name, bad, message)
@@ -74,7 +75,7 @@ def test_hidden_dim_sets_the_width_of_every_actor_and_critic_layer(script, tmp_p
                                                      eval_episodes=1, cuda=False))
     assert len(returns) == 1
     # and a resume must pass the same width: it is an algorithm flag
-    with pytest.raises(script.ConfigError, match="--hidden-dim"):
+    with pytest.raises(ConfigError, match="--hidden-dim"):
         script.main(tiny_args(script, tmp_path, resume=str(run / "checkpoint.pt")))
 
 
@@ -107,7 +108,7 @@ def test_saved_model_holds_only_tensors_and_plain_containers(script, tmp_path):
     with pytest.raises(Exception, match="Weights only load failed"):
         torch.load(run / "checkpoint.pt", weights_only=True)
     # ... and so does --evaluate-checkpoint, with a sentence that says what to pass instead
-    with pytest.raises(script.ConfigError, match="holds pickled objects .* --save-model.* --resume"):
+    with pytest.raises(ConfigError, match="holds pickled objects .* --save-model.* --resume"):
         script.evaluate_checkpoint(script.Args(evaluate_checkpoint=str(run / "checkpoint.pt"), cuda=False))
 
 
@@ -194,5 +195,5 @@ def test_authors_rollout_collects_alh_g_data_with_the_h_of_the_last_evaluation(s
     stale = ckpt["last_eval_h"].expand(len(s), -1)
     with torch.no_grad():
         np.testing.assert_allclose(a, actor(s, stale).clamp(-6, 6), rtol=1e-6, atol=1e-6)
-        h0 = torch.as_tensor(ckpt["hypothesis_model"]["parameters"]["h0"]).expand(len(s), -1)
+        h0 = torch.as_tensor(ckpt["hypothesis_model"]["h0"]).expand(len(s), -1)
         assert not torch.allclose(a, actor(s, h0).clamp(-6, 6), atol=1e-4)  # not the live h_0 (the default)

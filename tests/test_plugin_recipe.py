@@ -66,9 +66,9 @@ class Recorder:
 
     def check_acting(self, x):
         """An action for one env: h must be the h' of the env acted in (adaptive) or the live h_0 (ALH-g)."""
-        (wrapper,) = [w for w in self.wrappers if torch.equal(x[: w.obs_dim], torch.as_tensor(w.raw_observation))]
+        (wrapper,) = [w for w in self.wrappers if torch.equal(x[: w.state_dim], torch.as_tensor(w.state))]
         expected = wrapper.hypothesis if wrapper.adaptive else wrapper.model.h0.detach()
-        assert torch.equal(x[wrapper.obs_dim:], expected), "the actor acted on another h"
+        assert torch.equal(x[wrapper.state_dim:], expected), "the actor acted on another h"
         self.acting[wrapper] = self.acting.get(wrapper, 0) + 1
 
 

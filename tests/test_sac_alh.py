@@ -10,7 +10,7 @@ import pytest
 import torch
 from torch.distributions import Normal
 
-from cleanrl_alh.run_files import BoundedObsScaling, multinorm_value_curve
+from cleanrl_alh.run_plumbing import BoundedObsScaling, ConfigError, multinorm_value_curve
 from tests.conftest import (
     ROOT,
     CommandLine,
@@ -53,13 +53,13 @@ def adam_steps(optimizer_state):
 
 def test_script_is_standalone():
     """Copied alone into another project with this distribution installed, sac_alh.py may import only the
-    plug-in (alh_wrappers) and the shared run plumbing (run_files), which imports the project's envs package
+    plug-in (alh_wrappers) and the shared run plumbing (run_plumbing), which imports the project's envs package
     only for MultiNormEnv-v0, so that the copy runs beside a project's own envs package."""
     tree = ast.parse(SCRIPT.read_text())
     modules = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
     modules |= {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
     ours = {m for m in modules if m.split(".")[0] in {"alh_wrappers", "envs", "cleanrl_alh", "td3_alh", "tests"}}
-    assert ours == {"alh_wrappers", "cleanrl_alh.run_files"}
+    assert ours == {"alh_wrappers", "cleanrl_alh.run_plumbing"}
 
 
 def test_args_are_cleanrl_sac_defaults(sac):
@@ -277,8 +277,8 @@ def test_smoke_run_on_multinorm(sac, tmp_path, monkeypatch, variant):
                 "hypothesis/diversity", "hypothesis/h0_distance", "hypothesis/h0_norm"]:
         assert tag in tags, tag
     assert tags["hypothesis/h0_norm"][-1] > 0
-    assert adam_steps(ckpt["hypothesis_model"]["optimizer"]) == {WEAK_MODEL_UPDATES}
-    assert adam_steps(ckpt["hypothesis_model"]["h0_optimizer"]) == {WEAK_MODEL_UPDATES}
+    assert adam_steps(ckpt["hypothesis_optimizers"]["optimizer"]) == {WEAK_MODEL_UPDATES}
+    assert adam_steps(ckpt["hypothesis_optimizers"]["h0_optimizer"]) == {WEAK_MODEL_UPDATES}
     assert saved["last_eval_h"].shape == (args.hypothesis_dim,)
 
     # the ALH flags reach the plug-in
@@ -366,7 +366,7 @@ def test_alh_g_collects_with_the_live_h0_or_with_the_authors_stale_h(sac, tmp_pa
         assert torch.equal(after_eval, stale.expand(60, -1))
     else:
         # the live h_0: the last weak-model update was at step 250, before the collection of steps 250..259
-        h0 = ckpt["hypothesis_model"]["parameters"]["h0"].reshape(1, -1)
+        h0 = ckpt["hypothesis_model"]["h0"].reshape(1, -1)
         assert torch.equal(torch.cat(rollout_h[151:]), h0.expand(9, -1))
         assert not torch.equal(after_eval[-1:], stale)
 
@@ -422,18 +422,18 @@ def test_resume_gives_identical_evaluations(sac, tmp_path, env_id):
     for net in ["actor", "qf1", "qf2", "qf1_target", "qf2_target"]:
         for name, value in a[net].items():
             assert torch.equal(value, b[net][name]), (net, name)
-    for name, value in a["hypothesis_model"]["parameters"].items():
-        assert torch.equal(value, b["hypothesis_model"]["parameters"][name]), name
+    for name, value in a["hypothesis_model"].items():
+        assert torch.equal(value, b["hypothesis_model"][name]), name
 
 
 def test_resume_refuses_other_algorithm_flags_and_other_scripts(sac, tmp_path):
     sac.main(tiny_args(sac, tmp_path, total_timesteps=150, checkpoint_frequency=150, save_model=False))
     ckpt = run_dir_of(tmp_path) / "checkpoint.pt"
-    with pytest.raises(sac.ConfigError, match="--q-lr"):
+    with pytest.raises(ConfigError, match="--q-lr"):
         sac.main(tiny_args(sac, tmp_path, total_timesteps=300, q_lr=0.5, resume=str(ckpt)))
     td3_ckpt = tmp_path / "td3.pt"
     torch.save({"script": "td3_alh", "args": {}, "actor": {}, "step": 1, "envs": {}}, td3_ckpt)
-    with pytest.raises(sac.ConfigError, match="is not a sac_alh.py checkpoint"):
+    with pytest.raises(ConfigError, match="is not a sac_alh.py checkpoint"):
         sac.main(tiny_args(sac, tmp_path, resume=str(td3_ckpt)))
 
 
@@ -462,7 +462,7 @@ def test_evaluate_checkpoint_reads_the_widths_and_reports_mean_and_std(sac, trai
     assert f"mean return {np.mean(adaptive):.2f} +- {np.std(adaptive):.2f}" in out
     assert len(adaptive) == len(fixed) == 3
     # a training checkpoint holds pickled envs: --evaluate-checkpoint loads only safe model files
-    with pytest.raises(sac.ConfigError, match="holds pickled objects .* --save-model"):
+    with pytest.raises(ConfigError, match="holds pickled objects .* --save-model"):
         sac.evaluate_checkpoint(sac.Args(evaluate_checkpoint=str(ckpt_path), eval_episodes=3, cuda=False))
 
 
@@ -479,16 +479,16 @@ def test_nan_loss_stops_with_loss_name_and_step_and_keeps_checkpoint(sac, tmp_pa
 
 def test_optional_extras_missing_are_clear_errors(sac, tmp_path):
     if importlib.util.find_spec("moviepy") is None:
-        with pytest.raises(sac.ConfigError, match="--capture-video needs moviepy"):
+        with pytest.raises(ConfigError, match="--capture-video needs moviepy"):
             sac.main(tiny_args(sac, tmp_path, capture_video=True))
     if importlib.util.find_spec("wandb") is None:
-        with pytest.raises(sac.ConfigError, match="--track needs wandb"):
+        with pytest.raises(ConfigError, match="--track needs wandb"):
             sac.main(tiny_args(sac, tmp_path, track=True))
 
 
 def test_non_positive_values_are_caught_in_process(sac, tmp_path):
     for field in ["total_timesteps", "q_lr", "policy_lr", "target_network_frequency", "delta_mem"]:
-        with pytest.raises(sac.ConfigError, match=field.replace("_", "-")):
+        with pytest.raises(ConfigError, match=field.replace("_", "-")):
             sac.check_args(replace(tiny_args(sac, tmp_path), **{field: 0}))
 
 

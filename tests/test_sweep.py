@@ -5,7 +5,8 @@ import sys
 import numpy as np
 import pytest
 
-from experiments import aggregate, sweep
+from experiments import aggregate, online_report, stats, sweep
+from experiments.runs import sweep_curves
 
 TINY = ["--envs", "MultiNormEnv-v0", "--variants", "td3-plain", "td3-alh-a", "--seeds", "1",
         "--total-timesteps", "400", "--learning-starts", "300", "--eval-frequency", "200", "--eval-episodes", "1",
@@ -139,7 +140,7 @@ def synthetic(tmp_path):
 
 
 def test_table1_best_point_std_and_normalised_scores_known_by_hand(synthetic):
-    t1 = aggregate.table1(aggregate.load(synthetic))
+    t1 = online_report.table1(sweep_curves(synthetic))
     # EnvA: seed means plain [0, 15, 15] -> best 15 (std of [10, 20] = 5); alh-g [5, 40, 30] -> 40 (std 10)
     assert t1["EnvA-v4"]["td3-plain"] == pytest.approx((15, 5, 0))
     assert t1["EnvA-v4"]["td3-alh-g"] == pytest.approx((40, 10, 100))
@@ -149,19 +150,19 @@ def test_table1_best_point_std_and_normalised_scores_known_by_hand(synthetic):
 
 
 def test_final_scores_iqm_and_probability_of_improvement_known_by_hand(synthetic):
-    scores = aggregate.final_scores(aggregate.load(synthetic))
+    scores = online_report.final_scores(sweep_curves(synthetic))
     # EnvA finals: plain [20, 10] (mean 15), alh-g [40, 20] (mean 30): lo 15, hi 30
     np.testing.assert_allclose(scores["td3-plain"]["EnvA-v4"], [100 / 3, -100 / 3])
     np.testing.assert_allclose(scores["td3-alh-g"]["EnvA-v4"], [500 / 3, 100 / 3])
     # EnvB finals: plain [3, 5] (mean 4), alh-g [1, 1] (mean 1): lo 1, hi 4
     np.testing.assert_allclose(scores["td3-plain"]["EnvB-v4"], [200 / 3, 400 / 3])
     np.testing.assert_allclose(scores["td3-alh-g"]["EnvB-v4"], [0, 0])
-    iqm_plain, lo, hi = aggregate.iqm_with_ci(scores["td3-plain"])
+    iqm_plain, lo, hi = stats.iqm_with_ci(scores["td3-plain"])
     assert iqm_plain == pytest.approx(50.0)  # middle two of [-33.3, 33.3, 66.7, 133.3]
     assert lo <= iqm_plain <= hi
-    assert aggregate.iqm_with_ci(scores["td3-alh-g"])[0] == pytest.approx(100 / 6)  # middle of [0, 0, 33.3, 166.7]
+    assert stats.iqm_with_ci(scores["td3-alh-g"])[0] == pytest.approx(100 / 6)  # middle of [0, 0, 33.3, 166.7]
     # EnvA: 3 wins and 1 tie of 4 pairs = 0.875; EnvB: 0; average 0.4375
-    p, lo, hi = aggregate.improvement_with_ci(scores["td3-alh-g"], scores["td3-plain"])
+    p, lo, hi = stats.improvement_with_ci(scores["td3-alh-g"], scores["td3-plain"])
     assert p == pytest.approx(0.4375) and lo <= p <= hi
 
 
@@ -170,7 +171,7 @@ def test_table2_percent_of_full_method(tmp_path):
     write_run(tmp_path, "HalfCheetah-v4", "td3-alh-g", 2, [5, 50, 20])  # mean [5, 40, 30]
     write_run(tmp_path, "HalfCheetah-v4", "td3-alh-g-no-detach", 1, [0, 20, 10])
     write_run(tmp_path, "HalfCheetah-v4", "td3-alh-g-no-detach", 2, [0, 20, 30])  # mean [0, 20, 20]
-    rows = aggregate.table2(aggregate.load(tmp_path), "HalfCheetah-v4", "td3")
+    rows = online_report.table2(sweep_curves(tmp_path), "HalfCheetah-v4", "td3")
     as_dict = {(agg, setting): cells["ALH-G"] for agg, setting, cells in rows}
     assert as_dict[("Max", "our")] == pytest.approx(100)
     assert as_dict[("Max", "no-detach")] == pytest.approx(50)  # 20 / 40
@@ -190,15 +191,16 @@ def test_aggregate_command_writes_tables_and_figures(synthetic, tmp_path_factory
 def test_per_seed_table_and_comparison_steps(synthetic):
     (synthetic / "EnvA-v4__td3-plain__seed1" / "done.json").write_text(json.dumps({"wall_s": 61.4, "resumed": True}))
     (synthetic / "EnvA-v4__td3-alh-g__seed2" / "done.json").write_text(json.dumps({"wall_s": 90.0, "resumed": False}))
-    runs = aggregate.load(synthetic)
-    lines = aggregate.per_seed_lines({"EnvA-v4": runs["EnvA-v4"]}, aggregate.run_times(synthetic), steps=[200, 300])
+    runs = sweep_curves(synthetic)
+    times = online_report.run_times(synthetic)
+    lines = online_report.per_seed_lines({"EnvA-v4": runs["EnvA-v4"]}, times, steps=[200, 300])
     assert [line for line in lines if line.startswith("| EnvA")] == [
         "| EnvA-v4 | td3-alh-g | 1 | 30.0 | 40.0 | – |",
         "| EnvA-v4 | td3-alh-g | 2 | 50.0 | 20.0 | 90 |",
         "| EnvA-v4 | td3-plain | 1 | 10.0 | 20.0 | 61 (resumed: last part only) |",
         "| EnvA-v4 | td3-plain | 2 | 20.0 | 10.0 | – |"]
     # by default: the steps nearest to 1/3, 2/3 and all of the budget
-    assert "| task | variant | seed | @ 100 | @ 200 | @ 300 | wall (s) |" in aggregate.per_seed_lines(runs, {})
+    assert "| task | variant | seed | @ 100 | @ 200 | @ 300 | wall (s) |" in online_report.per_seed_lines(runs, {})
 
 
 def test_aggregate_without_results_is_a_clear_error(tmp_path):
@@ -238,7 +240,7 @@ def test_a_run_that_stops_on_a_non_finite_loss_is_a_result_not_a_failure(tmp_pat
     from experiments import common
 
     folder = tmp_path / "MultiNormEnv-v0__sac-raw__seed2"
-    # a script that writes stopped.json into its run folder, as run_files.check_finite does, then exits 1
+    # a script that writes stopped.json into its run folder, as run_plumbing.check_finite does, then exits 1
     stop = ("import json, os, sys; run = os.path.join(sys.argv[-1], 'X'); os.makedirs(run); "
             "open(os.path.join(run, 'eval.csv'), 'w').write('step,mean\\n5000,1.0\\n'); "
             "json.dump({'step': 45599, 'loss': 'qf1_loss', 'value': 'inf'}, "

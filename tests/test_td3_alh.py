@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from cleanrl_alh.run_plumbing import ConfigError
 from tests.conftest import (
     ROOT,
     NaNRewardEnv,
@@ -61,7 +62,7 @@ def test_smoke_run_on_multinorm(td3, tmp_path, variant):
         assert tags["hypothesis/h0_norm"][-1] > 0  # h_0 starts at zero: the weak model was updated
         for tag in ["hypothesis/weak_model_loss", "hypothesis/diversity", "hypothesis/distance_h1"]:
             assert tag in tags, tag
-        assert saved["hypothesis_model"]["parameters"]["h0"].norm() > 0
+        assert saved["hypothesis_model"]["h0"].norm() > 0
         assert saved["last_eval_h"].shape == (64,)
     else:
         assert "hypothesis_model" not in saved and not any(t.startswith("hypothesis/") for t in tags)
@@ -140,7 +141,7 @@ def test_capture_video_records_training_episodes(td3, tmp_path):
 def test_resume_refuses_other_algorithm_flags(td3, tmp_path):
     td3.main(tiny_args(td3, tmp_path, total_timesteps=150, checkpoint_frequency=150, save_model=False))
     ckpt = run_dir_of(tmp_path) / "checkpoint.pt"
-    with pytest.raises(td3.ConfigError, match="--gamma"):
+    with pytest.raises(ConfigError, match="--gamma"):
         td3.main(tiny_args(td3, tmp_path, total_timesteps=300, gamma=0.5, resume=str(ckpt)))
 
 
@@ -222,5 +223,5 @@ def test_help_lists_every_field_with_its_docstring(td3):
 
 def test_non_positive_values_are_caught_in_process(td3, tmp_path):
     for field in ["total_timesteps", "eval_episodes", "delta_mem", "hypothesis_hidden_dim"]:
-        with pytest.raises(td3.ConfigError, match=field.replace("_", "-")):
+        with pytest.raises(ConfigError, match=field.replace("_", "-")):
             td3.check_args(replace(tiny_args(td3, tmp_path), **{field: 0}))

@@ -16,6 +16,8 @@ import torch
 import tyro
 from minari.data_collector import EpisodeBuffer
 
+from cleanrl_alh import minari_datasets
+from cleanrl_alh.run_plumbing import ConfigError, parse_command_line
 from experiments import make_datasets
 from experiments.common import load_script
 from tests.conftest import ROOT, read_eval_csv, run_dir_of, scalars
@@ -208,7 +210,7 @@ def test_smoke_run_of_every_method_and_ablation(bc, tmp_path, capsys, variant):
     step, mean, _, score_mean, *_ = map(float, lines[2].split(","))
     assert step == 40 and math.isclose(score_mean, 100 * (mean - REF[0]) / (REF[1] - REF[0]), rel_tol=1e-5)
     out = capsys.readouterr().out
-    assert "step=20 return=" in out and " +- " in out and "normalized_score=" in out
+    assert "step=20 eval_return=" in out and " +- " in out and "normalized_score=" in out
     tags = scalars(run)
     for tag in ["losses/actor_loss", "charts/SPS", "eval/episodic_return", "eval/episodic_return_std",
                 "eval/normalized_score"]:
@@ -248,20 +250,20 @@ def test_resume_alone_continues_with_the_checkpoints_flags_in_the_folder_it_was_
     moved.parent.mkdir()
     run_dir_of(tmp_path / "half").rename(moved)
     # the flags of the first part, a longer budget beside --resume: the run's own 20 steps would be done already
-    args = bc.parse_command_line(bc.Args, "td3_bc_alh", ["--resume", str(moved / "checkpoint.pt"),
+    args = parse_command_line(bc.Args, "td3_bc_alh", ["--resume", str(moved / "checkpoint.pt"),
                                                          "--total-timesteps", str(parse(bc, tmp_path).total_timesteps)])
     assert args.hypothesis_hidden_dim == parse(bc, tmp_path, *SMALL_HYPOTHESIS).hypothesis_hidden_dim
     bc.main(args)
     assert read_eval_csv(moved) == read_eval_csv(run_dir_of(tmp_path / "full"))
-    with pytest.raises(bc.ConfigError, match="must be at least the checkpoint's step"):
-        bc.main(bc.parse_command_line(bc.Args, "td3_bc_alh", ["--resume", str(moved / "checkpoint.pt"),
+    with pytest.raises(ConfigError, match="must be at least the checkpoint's step"):
+        bc.main(parse_command_line(bc.Args, "td3_bc_alh", ["--resume", str(moved / "checkpoint.pt"),
                                                               "--total-timesteps", "10"]))
 
 
 def test_resume_refuses_other_algorithm_flags(bc, tmp_path):
     bc.main(parse(bc, tmp_path, "--no-hypothesis", "--total-timesteps", "20", "--checkpoint-frequency", "20"))
     ckpt = str(run_dir_of(tmp_path) / "checkpoint.pt")
-    with pytest.raises(bc.ConfigError, match="--alpha (1.0 )?differs? from the checkpoint's"):
+    with pytest.raises(ConfigError, match="--alpha (1.0 )?differs? from the checkpoint's"):
         bc.main(parse(bc, tmp_path, "--no-hypothesis", "--alpha", "1.0", "--resume", ckpt))
 
 
@@ -273,7 +275,7 @@ def test_evaluate_checkpoint_prints_return_and_normalized_score(bc, tmp_path, ca
                                              eval_episodes=2, cuda=False))
     out = capsys.readouterr().out
     assert len(returns) == 2 and "adaptive h'" in out and "mean return" in out and "normalized score" in out
-    with pytest.raises(bc.ConfigError, match="pass a model file written by --save-model"):
+    with pytest.raises(ConfigError, match="pass a model file written by --save-model"):
         bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=str(run / "checkpoint.pt"), cuda=False))
 
 
@@ -311,9 +313,9 @@ def test_evaluate_checkpoint_needs_the_model_file_alone(bc, models, tmp_path, mo
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "no_datasets"))
     with monkeypatch.context() as mp:
         for name in ("load_dataset", "list_local_datasets"):
-            mp.setattr(bc.minari, name, lambda *a, **k: pytest.fail("the evaluation opened the datasets"))
+            mp.setattr(minari, name, lambda *a, **k: pytest.fail("the evaluation opened the datasets"))
         assert bc.evaluate_checkpoint(args) == with_dataset
-    with pytest.raises(bc.ConfigError) as error:
+    with pytest.raises(ConfigError) as error:
         bc.evaluate_checkpoint(old)
     assert one_sentence(error).startswith(f"{old.evaluate_checkpoint!r} was written before model files kept their "
                                           f"evaluation environment, so it needs its dataset: no Minari dataset "
@@ -331,7 +333,7 @@ def test_evaluate_checkpoint_needs_the_model_file_alone(bc, models, tmp_path, mo
 ])
 def test_evaluate_checkpoint_checks_its_flags(bc, models, model, flags, message):
     args = tyro.cli(bc.Args, args=["--evaluate-checkpoint", models[model], "--no-cuda", *flags])
-    with pytest.raises(bc.ConfigError) as error:
+    with pytest.raises(ConfigError) as error:
         bc.evaluate_checkpoint(args)
     assert message in one_sentence(error)
 
@@ -358,7 +360,7 @@ def renamed(state, old, new):
 def test_model_file_from_another_version_is_one_sentence(bc, models, tmp_path, change, message):
     path = tmp_path / "other.cleanrl_model"
     torch.save(change(torch.load(models["ALH+BC"], weights_only=True)), path)
-    with pytest.raises(bc.ConfigError) as error:
+    with pytest.raises(ConfigError) as error:
         bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=str(path), eval_episodes=1, cuda=False))
     assert message in one_sentence(error)
 
@@ -381,7 +383,7 @@ def test_command_line_evaluate_checkpoint_with_zero_episodes_is_one_line(models)
     ("mujoco/hopper/medium-v0", "get it with `minari download mujoco/hopper/medium-v0` where there is internet."),
 ])
 def test_missing_dataset_hint_fits_the_id(bc, tmp_path, dataset_id, hint):
-    with pytest.raises(bc.ConfigError) as error:
+    with pytest.raises(ConfigError) as error:
         bc.main(parse(bc, tmp_path, "--dataset-id", dataset_id))
     text = one_sentence(error)
     assert text.startswith(f"no Minari dataset {dataset_id!r} in ") and hint in text
@@ -394,7 +396,7 @@ def test_make_datasets_hint_is_the_command_that_makes_that_dataset(bc):
         for env_id in make_datasets.ENV_NAMES:
             for kind in make_datasets.KINDS:
                 dataset_id = make_datasets.dataset_id(f"alh-{preset}", env_id, kind)
-                hint = bc.dataset_hint(dataset_id)
+                hint = minari_datasets.dataset_hint(dataset_id)
                 assert hint.startswith("make it with `"), dataset_id
                 python, script, *argv = shlex.split(hint.split("`")[1])
                 assert (python, script) == ("python", "experiments/make_datasets.py")
@@ -447,14 +449,14 @@ def test_nan_loss_stops_with_loss_name_and_step(bc, tmp_path, monkeypatch):
     (["--bc-only", "--no-detach"], "--bc-only trains no critic and no hypothesis, so --no-detach cannot apply"),
     (["--bc-only", "--hypothesis-dim", "8"], "so --hypothesis-dim cannot apply"),
     (["--bc-only", "--authors-rollout"], "so --authors-rollout cannot apply"),
-    (["--no-hypothesis", "--no-localization"], "--no-localization needs hypotheses"),
+    (["--no-hypothesis", "--no-localization"], "--no-localization only applies to an agent with hypotheses"),
     (["--mini-batch-size", "33"], "--mini-batch-size must be in [1, --batch-size = 32], got 33"),
     (["--batch-size", "2"], "--batch-size must be at least 3 with hypotheses"),
     (["--gamma", "1.5"], "--gamma must be in [0, 1], got 1.5"),
     (["--resume", "/nonexistent/checkpoint.pt"], "checkpoint '/nonexistent/checkpoint.pt' does not exist"),
 ])
 def test_bad_input_is_one_clear_sentence(bc, tmp_path, flags, message):
-    with pytest.raises(bc.ConfigError) as error:
+    with pytest.raises(ConfigError) as error:
         bc.main(parse(bc, tmp_path, *flags))
     text = str(error.value)
     assert message in text and text.endswith(".") and "\n" not in text
@@ -471,16 +473,16 @@ def test_every_numeric_flag_is_range_checked(bc, tmp_path):
     for name in numeric:
         bad = [-1] + ([float("nan")] if float in typing.get_args(hints[name]) + (hints[name],) else [])
         for value in bad:
-            with pytest.raises(bc.ConfigError, match=f"--{name.replace('_', '-')} must be"):
+            with pytest.raises(ConfigError, match=f"--{name.replace('_', '-')} must be"):
                 bc.check_args(dataclasses.replace(base, **{name: value}))
 
 
 def test_corrupt_checkpoint_is_a_clear_error(bc, tmp_path):
     bad = tmp_path / "checkpoint.pt"
     bad.write_bytes(b"\x00not a checkpoint at all")
-    with pytest.raises(bc.ConfigError, match="is corrupt or not a checkpoint"):
+    with pytest.raises(ConfigError, match="is corrupt or not a checkpoint"):
         bc.main(parse(bc, tmp_path / "runs", "--resume", str(bad)))
-    with pytest.raises(bc.ConfigError, match="is corrupt or not a checkpoint"):
+    with pytest.raises(ConfigError, match="is corrupt or not a checkpoint"):
         bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=str(bad), cuda=False))
 
 

@@ -1,4 +1,5 @@
 import pickle
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -27,7 +28,7 @@ def test_observation_space_and_reset_gives_live_h0(model):
         model.h0.mul_(2.0)  # changed after the wrapper was built: reset must read the live value
     obs, _ = env.reset(seed=0)
     np.testing.assert_array_equal(obs[1:], model.h0.detach().numpy())
-    assert obs[0] == env.raw_observation[0]
+    assert obs[0] == env.state[0] and env.split(obs)[0] == env.state
 
 
 def test_adaptive_hypothesis_follows_hand_computed_sequence(model):
@@ -103,9 +104,17 @@ def test_vector_env_resets_hypothesis_of_exactly_the_sub_env_that_reset(model, m
 
 
 def test_async_vector_env_is_refused_with_a_clear_error(model):
+    """Its workers hold copies of the model made in this process: their first reset refuses, and AsyncVectorEnv
+    raises that error here, in the main process."""
     fn = lambda: HypothesisObservationWrapper(gym.make("MultiNormEnv-v0"), model)  # noqa: E731
-    with pytest.raises(RuntimeError, match="SyncVectorEnv"):
-        gym.vector.AsyncVectorEnv([fn, fn])
+    vector_env = gym.vector.AsyncVectorEnv([fn, fn])
+    with pytest.raises(RuntimeError, match=r"another process than its hypothesis model's \(.*SyncVectorEnv"), \
+            warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # gymnasium warns about the worker it shuts down
+        vector_env.reset(seed=0)
+    vector_env.close(terminate=True)
+    # in the process that made the model, the same wrapper runs
+    assert fn().reset(seed=0)[0].shape == (1 + model.hypothesis_dim,)
 
 
 def test_wrapping_a_vector_env_is_refused(model):

@@ -1,0 +1,92 @@
+"""The one reader of run folders: which folders of a results folder hold finished runs, and the files a run leaves
+there (eval.csv, done.json, eval_states.npz, value_curve.npz and value_curves.npz).
+
+A run folder is named ``<a>__<b>__seed<k>``: ``<env id or dataset>__<variant or method>`` in a sweep
+(experiments/sweep.py, a dataset id with '.' for '/'), ``<agent>__<scheme>`` in the case study
+(experiments/case_study.py). Its done.json (common.DONE) is written last, so a folder without it is still running
+or was interrupted; common.py, which writes it and skips finished runs by it, also reads it (read_done).
+"""
+
+from __future__ import annotations
+
+import csv
+import re
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from experiments.common import DONE, read_done
+
+__all__ = ["EVAL", "FOLDER", "RETURN", "SCORE", "eval_columns", "finished_runs", "read_done", "read_eval_csv",
+           "read_eval_states", "read_value_curves", "sweep_curves", "sweep_runs", "value_column"]
+
+FOLDER = re.compile(r"^(?P<a>[^_]+(?:_[^_]+)*?)__(?P<b>[\w-]+)__seed(?P<seed>\d+)$")
+EVAL = "eval.csv"
+SCORE, RETURN = "score_mean", "mean"  # eval.csv columns: D4RL-normalised score (offline only), raw return
+
+
+def finished_runs(results: Path) -> list[tuple[Path, str, str, int]]:
+    """(folder, the two parts of its name, seed) of every finished run folder of ``results``, by name."""
+    found = []
+    for folder in sorted(results.iterdir()):
+        match = FOLDER.match(folder.name)
+        if match and (folder / DONE).is_file():
+            found.append((folder, match["a"], match["b"], int(match["seed"])))
+    return found
+
+
+def eval_columns(path: Path) -> list[str]:
+    """The column names of an eval.csv: step, mean, std, score_mean and score_std (offline), return_0, ..."""
+    with open(path) as f:
+        return f.readline().strip().split(",")
+
+
+def read_eval_csv(path: Path, column: str = RETURN) -> tuple[np.ndarray, np.ndarray]:
+    """(evaluation steps, ``column`` at each) of an eval.csv; ``column`` is the mean return by default."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return np.array([int(r["step"]) for r in rows]), np.array([float(r[column]) for r in rows])
+
+
+def value_column(results: Path) -> str:
+    """score_mean when every finished sweep run has normalised scores, else mean: one table never mixes the two."""
+    return SCORE if all(SCORE in eval_columns(f / EVAL) for f, *_ in sweep_runs(results)) else RETURN
+
+
+def sweep_runs(results: Path) -> list[tuple[Path, str, str, int]]:
+    """finished_runs of a sweep that have their eval.csv at the top of the folder, where sweep.py copies it."""
+    return [run for run in finished_runs(results) if (run[0] / EVAL).is_file()]
+
+
+def sweep_curves(results: Path, column: str | None = None) -> dict[str, dict[str, dict[int, tuple]]]:
+    """{env or dataset: {variant: {seed: (steps, values)}}} of every finished sweep run; values are eval.csv's
+    ``column`` (default: value_column's choice, i.e. mean returns for online runs); {} for none."""
+    column = column or value_column(results)
+    runs: dict = defaultdict(lambda: defaultdict(dict))
+    for folder, env, variant, seed in sweep_runs(results):
+        runs[env][variant][seed] = read_eval_csv(folder / EVAL, column)
+    return runs
+
+
+def read_eval_states(path: Path, what: str = "") -> dict[int, np.ndarray]:
+    """{evaluation step: every state visited by that evaluation's episodes, flattened}; ``what`` = "actions" or
+    "h_norms": the executed actions or the norms of h' instead (runs that saved them), or {} for a run without."""
+    per_step = defaultdict(list)
+    # keys step{k}_episode{i} hold an episode's states, step{k}_episode{i}_{what} its actions or h' norms
+    pattern = re.compile(r"step(\d+)_episode\d+" + (f"_{what}" if what else ""))
+    with np.load(path) as data:
+        for key in data.files:
+            if match := pattern.fullmatch(key):
+                per_step[int(match.group(1))].append(data[key].reshape(-1))
+    return {step: np.concatenate(parts) for step, parts in sorted(per_step.items())}
+
+
+def read_value_curves(folder: Path, last_step: int) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """(grid, {step: normalised value curve}): every evaluation's curve from value_curves.npz (runs with
+    --save-value-curves), else the end-of-training curve of value_curve.npz at the run's last step."""
+    if (folder / "value_curves.npz").is_file():
+        with np.load(folder / "value_curves.npz") as v:
+            return v["grid"], dict(zip(v["steps"].tolist(), v["normalised"], strict=True))
+    with np.load(folder / "value_curve.npz") as v:
+        return v["grid"], {last_step: v["normalised"]}
