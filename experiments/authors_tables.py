@@ -47,9 +47,9 @@ def authors_report() -> str:
         cells = [difference_cell(values_at(per[f"{a}-{m}"], PAPER_STEPS), values_at(per[f"{a}-plain"], PAPER_STEPS))
                  for a, m in ALH_PAIRS]
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
-    lines += ["", "Mean final return of the ALH variant minus the plain agent's, 10 seeds each, with a 95% "
-                  "percentile-bootstrap interval (each group's seeds resampled on their own); an interval that "
-                  "holds 0 does not tell the two apart."]
+    lines += ["", "Mean final return of the ALH variant minus the plain agent's, 10 seeds each, with its 95% Welch "
+                  "t-interval and the two-sided p of the exact permutation test of the difference in means; a "
+                  "difference with p >= 0.05 (or an interval that holds 0) does not tell the two apart."]
     lines += table2_lines(online, "HalfCheetah-v3", "td3")
     lines += ["", *table3_lines(offline, "D4RL-normalised score (5 seeds, 1M gradient steps)", True, paper_row=False)]
     lines += table4_lines(offline, "D4RL-normalised score, the five halfcheetah datasets")

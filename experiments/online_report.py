@@ -11,11 +11,10 @@ import numpy as np
 
 from experiments.authors_runs import SOURCE, authors_task
 from experiments.runs import read_done, sweep_runs
-from experiments.score_tables import improvement_lines, interval, iqm_lines, number
+from experiments.score_tables import improvement_lines, iqm_lines
 from experiments.stats import (
-    BOOTSTRAP_RESAMPLES,
     best_point,
-    difference_with_ci,
+    difference_test,
     final_values,
     percent_of_full,
     values_at,
@@ -106,9 +105,13 @@ def table2_lines(runs, env: str, agent: str) -> list[str]:
 
 
 def difference_cell(x: np.ndarray, y: np.ndarray) -> str:
-    """mean(x) - mean(y) with a 95% percentile-bootstrap interval, each group resampled on its own."""
-    point, lo, hi = difference_with_ci(x, y)
-    return f"{number(point, 1)} {interval(lo, hi, 1)}"
+    """mean(x) - mean(y), its 95% Welch t-interval and the exact two-sided permutation p (stats.difference_test)."""
+    point, lo, hi, p = difference_test(x, y)
+    return f"{point:+.1f} [{lo:.1f}, {hi:.1f}], {p_value(p)}"
+
+
+def p_value(p: float) -> str:
+    return "p < 0.001" if p < 0.001 else f"p {p:.3f}"
 
 
 def comparison_steps(ours: dict, theirs: dict, fractions=(1 / 3, 2 / 3, 1.0)) -> list[int]:
@@ -123,9 +126,10 @@ def comparison_steps(ours: dict, theirs: dict, fractions=(1 / 3, 2 / 3, 1.0)) ->
 def authors_comparison_lines(runs, authors, steps: list[int] | None = None) -> list[str]:
     """Per task and variant of our grid that the authors ran: our mean ± std beside theirs at ``steps`` (default:
     those nearest to 1/3, 2/3 and all of our budget), and each ALH variant minus the plain agent of the same
-    learner with a bootstrap interval, ours and theirs."""
+    learner with its Welch interval and permutation p, ours and theirs."""
     lines = ["", f"## Beside the authors' runs ({SOURCE})", "",
-             "| task | variant | step | ours | authors | ours: minus plain [95% CI] | authors: minus plain [95% CI] |",
+             "| task | variant | step | ours | authors | ours: minus plain [95% Welch CI], p "
+             "| authors: minus plain [95% Welch CI], p |",
              "|---|---|---|---|---|---|---|"]
     compared = []
     for env, per in runs.items():
@@ -149,11 +153,11 @@ def authors_comparison_lines(runs, authors, steps: list[int] | None = None) -> l
         return []
     at = ("the steps " + ", ".join(map(str, steps)) if steps
           else "the steps nearest to 1/3, 2/3 and all of our budget")
-    return lines + ["", f"Mean ± std over seeds (number of seeds) of the evaluation return at {at}; 'minus plain': "
-                        "the variant's mean minus the plain agent's of "
-                        "the same learner at that step, with a 95% percentile-bootstrap interval (each group's seeds "
-                        f"resampled on their own, {BOOTSTRAP_RESAMPLES} resamples); '–' in the authors' columns: a "
-                        "variant they did not run (SAC, say). Tasks: " + "; ".join(compared)
+    return lines + ["", f"Mean ± std over seeds (number of seeds; std with ddof = 0, as the paper's tables) of the "
+                        f"evaluation return at {at}; 'minus plain': the variant's mean minus the plain agent's of "
+                        "the same learner at that step, with its 95% Welch t-interval and the two-sided p of the exact "
+                        "permutation test of the difference in means (stats.difference_test); '–' in the authors' "
+                        "columns: a variant they did not run (SAC, say). Tasks: " + "; ".join(compared)
                     + ". Theirs are the old gym v3 tasks through mujoco-py, ours Gymnasium's v4: the same task and "
                       "reward, another simulator binding."]
 

@@ -1,13 +1,14 @@
 """Every statistic the reports print: the paper's curve aggregates (best point of the seed-averaged curve, percent
 of the full method), rliable's interquartile mean and probability of improvement with stratified bootstrap
-intervals, differences of means with bootstrap intervals, t-intervals of a mean, and for the case study's
-arrival counts the Wilson interval and Fisher's exact tests.
+intervals, differences of means with Welch t-intervals and exact permutation tests, t-intervals of a mean, and
+for the case study's arrival counts the Wilson interval and Fisher's exact tests.
 
 ``seeds`` below is {seed: (evaluation steps, values)}, one variant on one task as runs.sweep_curves gives it.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -105,10 +106,48 @@ def improvement_with_ci(x_per_env: dict, y_per_env: dict) -> tuple[float, float,
     return statistic(*samples), *bootstrap_ci(samples, statistic)
 
 
-def difference_with_ci(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    """(mean(x) - mean(y), its 95% percentile-bootstrap interval, each group resampled on its own)."""
+def welch_interval(x: np.ndarray, y: np.ndarray, confidence: float = 0.95) -> tuple[float, float, float]:
+    """(mean(x) - mean(y), its Welch t-interval): the difference's standard error from each group's own sample
+    variance, with the Welch-Satterthwaite degrees of freedom. Unlike a percentile bootstrap, which resamples five
+    seeds as if they were the population and comes out too narrow at that size, its coverage at 5 and 10 seeds per
+    group is close to nominal for near-normal returns; it is approximate for skewed ones, which the permutation
+    test beside it does not need to assume."""
     point = float(x.mean() - y.mean())
-    return point, *bootstrap_ci((x, y), lambda a, b: float(np.mean(a) - np.mean(b)))
+    vx, vy = x.var(ddof=1) / len(x), y.var(ddof=1) / len(y)
+    se = math.sqrt(vx + vy)
+    if se == 0:
+        return point, point, point
+    df = (vx + vy) ** 2 / (vx**2 / (len(x) - 1) + vy**2 / (len(y) - 1))
+    half = stats.t.ppf(0.5 + confidence / 2, df) * se
+    return point, point - half, point + half
+
+
+PERMUTATION_LIMIT = 2_000_000  # splits enumerated exactly; beyond, a Monte Carlo estimate of as many
+
+
+def permutation_p(x: np.ndarray, y: np.ndarray) -> float:
+    """The two-sided p of the exact permutation test of a difference in means: the fraction of all ways to split the
+    pooled runs into groups of len(x) and len(y) whose |difference of means| is at least the observed one. Exact at
+    any number of seeds under the null that the two variants' runs are exchangeable (no normality needed); with 5
+    and 5 seeds there are 252 splits, so the smallest p is 2/252 = 0.008."""
+    pooled = np.concatenate([x, y]).astype(float)
+    n, k = len(pooled), len(x)
+    observed = abs(x.mean() - y.mean())
+    if math.comb(n, k) <= PERMUTATION_LIMIT:
+        members = np.zeros((math.comb(n, k), n), dtype=bool)
+        for row, chosen in enumerate(itertools.combinations(range(n), k)):
+            members[row, list(chosen)] = True
+    else:
+        rng = np.random.default_rng(0)
+        members = np.argsort(rng.random((PERMUTATION_LIMIT, n)), axis=1) < k
+    sums = members @ pooled
+    diffs = np.abs(sums / k - (pooled.sum() - sums) / (n - k))
+    return float(np.mean(diffs >= observed - 1e-9 * max(1.0, observed)))
+
+
+def difference_test(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float]:
+    """(mean(x) - mean(y), its 95% Welch t-interval, the exact two-sided permutation p)."""
+    return (*welch_interval(x, y), permutation_p(x, y))
 
 
 def wilson_interval(successes: int, n: int) -> tuple[float, float]:

@@ -196,19 +196,19 @@ def test_side_by_side_online_table_on_hand_made_runs():
     lines = online_report.authors_comparison_lines(runs, authors)
     rows = [line for line in lines if line.startswith("| EnvA")]
     # shared steps 50 and 100 (1/3 and 2/3 of 100 are both nearest 50); at 100: ours plain [20, 40], alh-a [60, 80]
-    assert rows[-2].startswith("| EnvA-v4 | td3-alh-a | 100 | 70.0 ± 10.0 (2) | 16.7 ± 9.4 (3) | 40.0 [")
+    # ours: 40 +- t(0.975, df 2) sqrt(200/2 + 200/2) = 40 +- 60.85; of the 6 splits of 20, 40, 60, 80 two are as
+    # extreme. Theirs: 30 in either group of three gives the observed |difference|, so every split does.
+    assert rows[-2] == ("| EnvA-v4 | td3-alh-a | 100 | 70.0 ± 10.0 (2) | 16.7 ± 9.4 (3) "
+                        "| +40.0 [-20.8, 100.8], p 0.333 | +6.7 [-22.0, 35.4], p 1.000 |")
     assert rows[-1] == "| EnvA-v4 | td3-plain | 100 | 30.0 ± 10.0 (2) | 10.0 ± 0.0 (3) | – | – |"
-    ours_ci = rows[-2].split(" | ")[5]  # 40.0 [lo, hi]: resampled seeds stay within [60-40, 80-20]
-    lo, hi = (float(x) for x in ours_ci.split("[")[1].rstrip("]").split(", "))
-    assert 20 <= lo <= 40 <= hi <= 60
     assert "EnvA-v4 beside their EnvA-v3" in lines[-1]
     assert online_report.authors_comparison_lines({"Other-v4": runs["EnvA-v4"]}, authors) == []
     # variants they did not run (SAC's sweep): our cells and differences, '–' for theirs
     sac = {"sac-plain": seeds([0, 10, 20], [0, 20, 40]), "sac-alh-a": seeds([0, 30, 60], [0, 50, 80])}
     rows = [line for line in online_report.authors_comparison_lines({"EnvA-v4": sac}, authors) if line.startswith("| ")]
     assert rows[-1] == "| EnvA-v4 | sac-plain | 100 | 30.0 ± 10.0 (2) | – | – | – |"
-    assert rows[-2].startswith("| EnvA-v4 | sac-alh-a | 100 | 70.0 ± 10.0 (2) | – | 40.0 [")
-    assert rows[-2].endswith("] | – |")
+    assert rows[-2].startswith("| EnvA-v4 | sac-alh-a | 100 | 70.0 ± 10.0 (2) | – | +40.0 [")
+    assert rows[-2].endswith("p 0.333 | – |")
 
 
 def test_side_by_side_offline_table_on_hand_made_runs():
