@@ -34,7 +34,7 @@ def authors_report() -> str:
              "provenance: every number here comes from the authors' runs, none from a run of this project. Their "
              "tasks are gym's v2/v3 (mujoco-py) and D4RL's -v2 datasets; a cell is the best point of the "
              "seed-averaged curve up to 1M steps, ± the std across seeds there. Where these cells and the printed "
-             "tables differ, [the README](../README.md#the-papers-tables-from-the-authors-own-runs) lists it.", "",
+             "tables differ, [authors_runs.md](authors_runs.md) lists it.", "",
              f"Regenerate this page with `python experiments/aggregate.py --authors --out {AUTHORS_PAGE}`.", ""]
     lines += table1_lines(online, PAPER_TABLE1, "Table 1: TD3 with ALH and the baselines (the paper's columns)",
                           TABLE1_LABELS.get)

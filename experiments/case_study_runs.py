@@ -15,7 +15,11 @@ from experiments.runs import EVAL, finished_runs, read_done, read_eval_csv, read
 LABELS = {"td3": "TD3", "alh-g": "ALH-g", "alh-a": "ALH-a", "sac": "SAC", "sac-alh-g": "SAC ALH-g",
           "sac-alh-a": "SAC ALH-a", "td3-scaled": "TD3 scaled", "alh-g-scaled": "ALH-g scaled",
           "alh-a-scaled": "ALH-a scaled", "sac-raw": "SAC raw", "sac-alh-g-raw": "SAC ALH-g raw",
-          "sac-alh-a-raw": "SAC ALH-a raw"}
+          "sac-alh-a-raw": "SAC ALH-a raw", "alh-g-no-localization-no-adaptation": "ALH-g no content",
+          "alh-g-no-localization-no-adaptation-scaled": "ALH-g no content scaled",
+          "alh-a-no-adaptation": "ALH-a fixed h0", "alh-a-no-adaptation-scaled": "ALH-a fixed h0 scaled",
+          "alh-g-scaled-m-raw": "ALH-g scaled, M raw", "alh-a-scaled-m-raw": "ALH-a scaled, M raw",
+          "alh-a-m-scaled": "ALH-a, M scaled"}
 # "Near the global maximum": the band of the authors' state histograms (99 bins over [-10, 610]) whose bin
 # centres lie within 30 of 480, i.e. s in [447.17, 509.80), so that our fractions and those of the authors'
 # published runs mean the same thing.

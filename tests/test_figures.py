@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt
 import pytest
 from matplotlib.text import Text
 
-from experiments import aggregate, case_study_figures, plot_case_study, sweep_figures
+from experiments import aggregate, case_study_figures, overview, plot_case_study, sweep_figures
 from tests.test_case_study import FAKE_RUNS, write_fake_run
 from tests.test_offline_sweep import ABLATED, CURVES, write_curves
 from tests.test_offline_sweep import write_run as write_offline_run
@@ -18,14 +18,14 @@ from tests.test_sweep import write_run
 
 MIN_TEXT_PIXELS = 9.5  # 7 points at 100 dpi: the smallest text that stays legible at the figure's own width
 MAX_WIDTH_PIXELS = 1000
-KEYED = ("curves_", "ablations_", "offline_", "value_curves", "authors_curves")  # the figures with a legend
+KEYED = ("curves_", "ablations_", "offline_", "value_curves", "authors_curves", "overview")  # with a legend
 
 
 @pytest.fixture
 def figures(monkeypatch):
     """{file name: figure} of every figure the plotting code saves, kept open instead of written."""
     drawn = {}
-    for module in (sweep_figures, case_study_figures):  # the two that write figures, by figures.save_png
+    for module in (sweep_figures, case_study_figures, overview):  # the ones that write figures, by save_png
         monkeypatch.setattr(module, "save_png", lambda fig, path, style: drawn.setdefault(path.name, (fig, style.dpi)))
     yield drawn
     for fig, _ in drawn.values():
@@ -115,3 +115,17 @@ def test_case_study_figures_fit_their_canvas_with_the_legend_outside_the_panels(
                             "eval_returns.png", "authors_curves.png"}
     for name, (fig, dpi) in figures.items():
         assert_readable(name, fig, dpi)
+
+
+def test_the_overview_figure_of_the_committed_results_fits_its_canvas(tmp_path, figures):
+    """The README's figure, drawn from the committed MuJoCo sweeps, the authors' runs and hand-made case-study runs:
+    both MuJoCo panels hold ALH-g and ALH-a, ours and theirs, and the case-study panel an arrival rate per agent."""
+    for (agent, scheme, seed), (near_counts, ret) in FAKE_RUNS.items():
+        write_fake_run(tmp_path / "results", agent, scheme, seed, near_counts, ret)
+    overview.main(["--out", str(tmp_path / "overview.png"), "--case-study", str(tmp_path / "results")])
+    (fig, dpi), = figures.values()
+    assert_readable("overview.png", fig, dpi)
+    cheetah, hopper, arrivals = fig.axes[:3]
+    for ax in (cheetah, hopper):  # 2 variants x 3 steps x ours and theirs, each a point with its interval
+        assert len(ax.containers) == 12
+    assert [t.get_text() for t in arrivals.get_yticklabels()] == ["TD3", "ALH-a"]  # the non-bias agents given
