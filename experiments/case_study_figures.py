@@ -12,14 +12,26 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter
 
-from envs import GLOBAL_MAXIMUM, multinorm_reward
+from envs import GLOBAL_MAXIMUM, LOCAL_MAXIMUM, multinorm_reward
 from experiments.case_study import AGENTS, SCHEMES
-from experiments.case_study_runs import LABELS, arrival_step, common_steps, complete, value_at
+from experiments.case_study_runs import (
+    ARRIVAL_FRACTION,
+    LABELS,
+    LOCAL_BAND,
+    arrival_step,
+    common_steps,
+    complete,
+    fraction_near_maximum,
+    value_at,
+)
 from experiments.figures import CASE_STUDY, STEP_FORMAT, panel_grid, plt, save_png, shared_legend, short_step
 
 COLOURS = {"td3": "tab:orange", "alh-g": "tab:blue", "alh-a": "tab:green", "sac": "tab:red", "sac-alh-g": "tab:purple",
            "sac-alh-a": "tab:olive", "td3-scaled": "saddlebrown", "alh-g-scaled": "navy", "alh-a-scaled": "darkgreen",
-           "sac-raw": "darkred", "sac-alh-g-raw": "indigo", "sac-alh-a-raw": "darkolivegreen"}
+           "sac-raw": "darkred", "sac-alh-g-raw": "indigo", "sac-alh-a-raw": "darkolivegreen",
+           "alh-g-no-localization-no-adaptation": "tab:cyan", "alh-g-no-localization-no-adaptation-scaled": "teal",
+           "alh-a-no-adaptation": "tab:pink", "alh-a-no-adaptation-scaled": "mediumvioletred",
+           "alh-g-scaled-m-raw": "tab:gray", "alh-a-scaled-m-raw": "black", "alh-a-m-scaled": "tab:brown"}
 STATE_BINS = np.linspace(0, 600, 61)
 MAX_COLUMNS = 100  # evaluations per state-figure panel; more are pooled (a 2M-step run has 400)
 
@@ -234,6 +246,63 @@ def plot_eval_returns(runs, path: Path):
 
 
 
+OUTCOME_COLOURS = {"at 480": "tab:green", "mostly at 240": "tab:red", "elsewhere": "tab:gray"}
+
+
+def outcome(run, step: int) -> str:
+    """Where a run's evaluation at ``step`` mostly is: "at 480", "mostly at 240" or "elsewhere"."""
+    if fraction_near_maximum(run["states"][step]) >= ARRIVAL_FRACTION:
+        return "at 480"
+    return "mostly at 240" if fraction_near_maximum(run["states"][step], LOCAL_BAND) >= ARRIVAL_FRACTION \
+        else "elsewhere"
+
+
+def plot_actions(runs, path: Path, step: int, scheme: str = "non-bias") -> bool:
+    """Where each agent's policy pushes from each state at ``step``: every evaluation action against the state it
+    was chosen in (the runs that saved actions), coloured by where the run's evaluation mostly is, with the
+    agent's median value curve on a second axis. Returns False (no figure) where no run saved actions."""
+    agents = [a for a in AGENTS if (a, scheme) in runs
+              and any(step in r.get("state_actions", {}) for r in runs[(a, scheme)])]
+    if not agents:
+        return False
+    rows, cols = panel_grid(len(agents), max_columns=3)
+    fig, axes = plt.subplots(rows, cols, figsize=(CASE_STUDY.width, 1.2 + 2.4 * rows), sharex=True, sharey=True,
+                             squeeze=False, layout="constrained")
+    fig.suptitle(f"Evaluation actions against the state at step {step} ({scheme}), and the median value curve",
+                 fontsize=10)
+    for ax, agent in zip(axes.flat, agents, strict=False):
+        seeds = [r for r in complete(runs[(agent, scheme)]) if step in r.get("state_actions", {})]
+        counts = dict.fromkeys(OUTCOME_COLOURS, 0)
+        for run in seeds:
+            states, actions = run["state_actions"][step]
+            where = outcome(run, step)
+            counts[where] += 1
+            ax.scatter(states, actions, s=1, alpha=0.08, color=OUTCOME_COLOURS[where], linewidths=0, rasterized=True)
+        for x in (LOCAL_MAXIMUM, GLOBAL_MAXIMUM):
+            ax.axvline(x, color="black", linewidth=0.6, linestyle=":")
+        ax.axhline(0, color="black", linewidth=0.5)
+        curves = [r["values"][step] for r in seeds if step in r["values"]]
+        if curves:
+            value_ax = ax.twinx()
+            value_ax.plot(seeds[0]["value_grid"], np.median(curves, axis=0), color="black", linewidth=1.0)
+            value_ax.set_ylim(-0.05, 1.05)
+            value_ax.set_yticks([])
+        tally = ", ".join(f"{n} {w}" for w, n in counts.items() if n)
+        ax.set_title(f"{LABELS[agent]}\n{tally}", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes.flat[len(agents):]:
+        ax.axis("off")
+    for ax in axes[-1]:
+        ax.set_xlabel("state s", fontsize=8)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("action", fontsize=8)
+    key = [Line2D([], [], marker="o", linestyle="", color=c, label=f"a run {w}") for w, c in OUTCOME_COLOURS.items()]
+    key.append(Line2D([], [], color="black", linewidth=1.0, label="median value curve (normalised)"))
+    fig.legend(handles=key, loc="outside lower center", ncols=len(key), fontsize=8, frameon=False)
+    save_png(fig, path, CASE_STUDY)
+    return True
+
+
 def draw_figures(runs, out: Path, value_step: int, authors=None) -> None:
     """Every figure of the report into ``out``: a state figure per scheme, the value curves at ``value_step``, the
     evaluation returns and, with ``authors`` (authors_runs.case_study_runs()), ours beside theirs."""
@@ -242,5 +311,6 @@ def draw_figures(runs, out: Path, value_step: int, authors=None) -> None:
             plot_state_distributions(runs, scheme, out / f"state_distribution_{scheme}.png")
     plot_value_curves(runs, out / "value_curves.png", value_step, authors)
     plot_eval_returns(runs, out / "eval_returns.png")
+    plot_actions(runs, out / "actions_non-bias.png", value_step)
     if authors:
         plot_authors_curves(runs, authors, out / "authors_curves.png")

@@ -8,7 +8,14 @@ from __future__ import annotations
 import numpy as np
 
 from experiments.authors_runs import CASE_STUDY_STEPS, SOURCE
-from experiments.case_study import BASE_AGENTS, SCHEMES, at_other_scale, input_scale, plain_agent
+from experiments.case_study import (
+    BASE_AGENTS,
+    SCHEMES,
+    at_other_scale,
+    hypothesis_input_scale,
+    input_scale,
+    plain_agent,
+)
 from experiments.case_study_runs import (
     ARRIVAL_FRACTION,
     LABELS,
@@ -269,6 +276,111 @@ def value_peak_table(runs, authors=None, steps=VALUE_PEAK_STEPS) -> str:
     return "\n".join(lines) + "\n"
 
 
+# The comparisons the controls were run for, each between two agents that differ in one thing: (agent, agent, what
+# differs). Their p values are reported together, with their number (a Bonferroni line for the family).
+PLANNED = [
+    ("alh-g-scaled-m-raw", "alh-g-scaled", "M's input (raw against scaled), scaled networks"),
+    ("alh-a-scaled-m-raw", "alh-a-scaled", "M's input (raw against scaled), scaled networks"),
+    ("alh-a-m-scaled", "alh-a", "M's input (scaled against raw), raw networks"),
+    ("alh-g-scaled-m-raw", "alh-g", "the networks' input (scaled against raw), M raw"),
+    ("alh-a-scaled-m-raw", "alh-a", "the networks' input (scaled against raw), M raw"),
+    ("alh-a-m-scaled", "alh-a-scaled", "the networks' input (raw against scaled), M scaled"),
+    ("alh-g-scaled-m-raw", "td3-scaled", "a hypothesis from M on raw states, or none (scaled networks)"),
+    ("alh-a-scaled-m-raw", "td3-scaled", "a hypothesis from M on raw states, or none (scaled networks)"),
+    ("alh-g-no-localization-no-adaptation", "alh-g", "the hypothesis' content (none, raw)"),
+    ("alh-g-no-localization-no-adaptation", "td3", "a hypothesis input without content, or none (raw)"),
+    ("alh-g-no-localization-no-adaptation-scaled", "alh-g-scaled", "the hypothesis' content (none, scaled)"),
+    ("alh-g-no-localization-no-adaptation-scaled", "td3-scaled", "a hypothesis input without content, or none "
+     "(scaled)"),
+    ("alh-a-no-adaptation-scaled", "alh-a-scaled", "evaluation with h_0 fixed, or adapting (the same training)"),
+]
+
+
+def mostly_at(run, step: int, band) -> bool:
+    """Whether at least ARRIVAL_FRACTION of a run's evaluation states at ``step`` lie in ``band``."""
+    return fraction_near_maximum(run["states"][step], band) >= ARRIVAL_FRACTION
+
+
+def arms_table(runs, scheme: str = "non-bias") -> str:
+    """Every agent of ``scheme`` in one table: its networks' and its hypothesis model's input, the seeds that
+    arrived at 480 by the budget [Wilson 95%], those still there and those mostly at 240 at the budget, the
+    return there and where the value curves peak."""
+    step = budget(runs)
+    lines = [f"| agent | networks' input | M's input | arrived by {step // 1000}k [95% Wilson] | at 480 @ "
+             f"{step // 1000}k | mostly at 240 @ {step // 1000}k | return @ {step // 1000}k | value peak @ "
+             f"{step // 1000}k |", "|---|---|---|---|---|---|---|---|"]
+    for sch, agent in present(runs):
+        if sch != scheme:
+            continue
+        seeds = runs[(agent, scheme)]
+        done = complete(seeds)
+        m_input = hypothesis_input_scale(agent) if "alh" in agent else "–"  # the plain learners have no M
+        at_480 = sum(mostly_at(r, step, NEAR_BAND) for r in done)
+        at_240 = sum(mostly_at(r, step, LOCAL_BAND) for r in done)
+        peaks = [r["value_peak"][step] for r in done if step in r["value_peak"]]
+        lines.append(f"| {LABELS[agent]} | {input_scale(agent)} | {m_input} "
+                     f"| {rate_cell(len(arrivals_by(seeds, step)), len(seeds))} | {at_480} | {at_240} "
+                     f"| {mean_std([value_at(r, step, 'returns') for r in done])} "
+                     f"| {peak_cell(peaks) if peaks else '–'} |")
+    lines += ["", "Arrived seeds / seeds = rate [95% Wilson score interval, no continuity correction: its coverage "
+              "stays near 95% at 20 and 30 seeds, also at rates of 0 or 1, where the normal interval collapses]; "
+              f"'at 480', 'mostly at 240': seeds with at least {ARRIVAL_FRACTION:g} of their evaluation states in the "
+              "band around that maximum at the budget; return: mean ± std over seeds (ddof 0); value peak: "
+              "median [min–max] of the s where each seed's normalised value curve peaks, and the seeds that peak "
+              "near 480. Runs that stopped on a non-finite loss count as not arrived and are left out of the "
+              "other columns."]
+    return "\n".join(lines) + "\n"
+
+
+def planned_table(runs, scheme: str = "non-bias") -> str:
+    """The planned comparisons (PLANNED) whose two agents both ran: their arrival rates by the budget and the
+    two-sided Fisher exact p, with how many comparisons the family holds."""
+    step = budget(runs)
+    made = [(a, b, what) for a, b, what in PLANNED if (a, scheme) in runs and (b, scheme) in runs]
+    if not made:
+        return "None of the planned comparisons has both of its agents here.\n"
+    lines = ["| agent | against | what differs | agent arrived | other arrived | p (two-sided) |",
+             "|---|---|---|---|---|---|"]
+    for a, b, what in made:
+        ka, na = len(arrivals_by(runs[(a, scheme)], step)), len(runs[(a, scheme)])
+        kb, nb = len(arrivals_by(runs[(b, scheme)], step)), len(runs[(b, scheme)])
+        lines.append(f"| {LABELS[a]} | {LABELS[b]} | {what} | {rate_cell(ka, na)} | {rate_cell(kb, nb)} "
+                     f"| {p_cell(fisher_two_sided(ka, na, kb, nb))} |")
+    lines += ["", f"{len(made)} of the {len(PLANNED)} comparisons planned before the control runs (each pair "
+              f"differs in one thing, named; the others lack an agent here); arrivals by {step}; p: two-sided Fisher "
+              f"exact test that the two rates differ, exact at any number of seeds. Over the {len(PLANNED)} planned "
+              f"comparisons, a p below 0.05 / {len(PLANNED)} = {0.05 / len(PLANNED):.4f} holds with a Bonferroni "
+              "correction for the whole family."]
+    return "\n".join(lines) + "\n"
+
+
+def p_cell(p: float) -> str:
+    return f"{p:.2g}" if p < 0.001 else f"{p:.3f}"
+
+
+def provenance_table(runs) -> str:
+    """Where the runs came from: per agent and scheme, the code revisions (and whether their trees were clean),
+    CPUs and library versions of done.json; 'not recorded' for runs from before done.json kept them."""
+    lines = ["| scheme | agent | runs | code revision | CPU | torch, gymnasium, mujoco, numpy |",
+             "|---|---|---|---|---|---|"]
+    for scheme, agent in present(runs):
+        seeds = runs[(agent, scheme)]
+        found = [r["provenance"] for r in seeds if r.get("provenance")]
+        missing = len(seeds) - len(found)
+        revisions = sorted({f"{p['commit'][:7] if p.get('commit') else '?'}"
+                            f"{'' if p.get('clean') else ' (changed tree)'}" for p in found})
+        cpus = sorted({p.get("cpu") or "?" for p in found})
+        versions = sorted({", ".join(str(p.get(k)) for k in ("torch", "gymnasium", "mujoco", "numpy")) for p in found})
+        note = f"; {missing} not recorded" if missing and found else ("not recorded" if missing else "")
+        lines.append(f"| {scheme} | {LABELS[agent]} | {len(seeds)} | {', '.join(revisions)}{note} "
+                     f"| {', '.join(cpus) or '–'} | {'; '.join(versions) or '–'} |")
+    lines += ["", "From each run's done.json (experiments/common.py records them since provenance was added; "
+              "earlier runs have none): the commit the runner's checkout was at when the run finished, whether its "
+              "tracked files outside experiments/results differed from it, the CPU's model name and the library "
+              "versions."]
+    return "\n".join(lines) + "\n"
+
+
 def time_table(runs) -> str:
     """Wall time per run from done.json; a run finished by a resumed invocation has only its last
     part timed, so it is left out of the times (counted in 'resumed')."""
@@ -296,11 +408,16 @@ def results_markdown(runs, authors=None) -> str:
         sections.append(("Arrival rate: ours against the authors' runs", authors_rates_table(runs, authors)))
     if any(input_scale(agent) == "raw" and (at_other_scale(agent), scheme) in runs for scheme, agent in present(runs)):
         sections.append(("Input scale: the same agent on raw and on scaled states", scale_table(runs)))
+    if any(a in {x for pair in PLANNED for x in pair[:2]} - {"td3", "alh-g", "alh-a", "td3-scaled", "alh-g-scaled",
+                                                             "alh-a-scaled"} for _, a in present(runs)):
+        sections += [("Every agent, non-bias scheme", arms_table(runs)),
+                     ("The planned comparisons", planned_table(runs))]
     sections += [("Return and time near s = 480 at fixed steps", fixed_step_table(runs, authors)),
                  ("Where the evaluation states are at the end", location_table(runs)),
                  ("Where the value curve peaks", value_peak_table(runs, authors)),
                  *[(f"Per seed, {scheme} scheme", per_seed_table(runs, scheme))
                    for scheme in SCHEMES if any(s == scheme for s, _ in present(runs))],
-                 ("Time per run", time_table(runs))]
+                 ("Time per run", time_table(runs)),
+                 ("Where the runs came from", provenance_table(runs))]
     return "\n".join(f"## {title}\n\n{table}" for title, table in sections)
 

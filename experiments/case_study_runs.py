@@ -10,7 +10,15 @@ import numpy as np
 
 from envs import GLOBAL_MAXIMUM, LOCAL_MAXIMUM
 from experiments.case_study import AGENTS, SCHEMES
-from experiments.runs import EVAL, finished_runs, read_done, read_eval_csv, read_eval_states, read_value_curves
+from experiments.runs import (
+    EVAL,
+    finished_runs,
+    read_done,
+    read_eval_csv,
+    read_eval_states,
+    read_state_actions,
+    read_value_curves,
+)
 
 LABELS = {"td3": "TD3", "alh-g": "ALH-g", "alh-a": "ALH-a", "sac": "SAC", "sac-alh-g": "SAC ALH-g",
           "sac-alh-a": "SAC ALH-a", "td3-scaled": "TD3 scaled", "alh-g-scaled": "ALH-g scaled",
@@ -51,8 +59,10 @@ def fraction_near_maximum(states: np.ndarray, band: tuple[float, float] = NEAR_B
 def load_results(results: Path) -> dict[tuple[str, str], list[dict]]:
     """{(agent, scheme): [per-seed dict]} of the finished runs of ``results`` ({} for none), seeds ascending.
     Each dict: seed, steps, returns, states ({step: states}), near ({step: fraction near 480}), values ({step:
-    normalised value curve}), value_grid, value_peak ({step: s of the curve's maximum}), wall_s (None where
-    the run was finished by a resumed invocation) and stopped (the step of a stop on a non-finite loss, or None);
+    normalised value curve}), value_grid, value_peak ({step: s of the curve's maximum}), state_actions ({step:
+    (states, the actions chosen there)}, {} for runs that did not save actions),
+    wall_s (None where the run was finished by a resumed invocation), stopped (the step of a stop on a non-finite
+    loss, or None) and provenance (done.json's, None for runs from before it was recorded);
     experiments/authors_runs.py builds the same dicts from the authors' runs."""
     runs = defaultdict(list)
     for folder, agent, scheme, seed in finished_runs(results):
@@ -64,8 +74,10 @@ def load_results(results: Path) -> dict[tuple[str, str], list[dict]]:
             {"seed": seed, "steps": steps, "returns": returns, "states": states,
              "near": {step: fraction_near_maximum(x) for step, x in states.items()}, "values": values,
              "value_grid": grid, "value_peak": {step: float(grid[np.argmax(v)]) for step, v in values.items()},
+             "state_actions": read_state_actions(folder / "eval_states.npz"),
              "wall_s": None if done.get("resumed") else done.get("wall_s"),
-             "stopped": done["stopped"]["step"] if done.get("stopped") else None})
+             "stopped": done["stopped"]["step"] if done.get("stopped") else None,
+             "provenance": done.get("provenance")})
     return {key: sorted(seeds, key=lambda r: r["seed"]) for key, seeds in runs.items()}
 
 

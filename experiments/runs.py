@@ -82,6 +82,19 @@ def read_eval_states(path: Path, what: str = "") -> dict[int, np.ndarray]:
     return {step: np.concatenate(parts) for step, parts in sorted(per_step.items())}
 
 
+def read_state_actions(path: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """{evaluation step: (states, actions)}, each action beside the state it was chosen in (every episode's states
+    but its last), of the runs that saved actions (--save-eval-states since it keeps them); {} for the others."""
+    per_step = defaultdict(lambda: ([], []))
+    with np.load(path) as data:
+        for key in data.files:
+            if (match := re.fullmatch(r"step(\d+)_episode\d+", key)) and f"{key}_actions" in data.files:
+                states, actions = per_step[int(match.group(1))]
+                states.append(data[key][:-1].reshape(-1))
+                actions.append(data[f"{key}_actions"].reshape(-1))
+    return {step: (np.concatenate(s), np.concatenate(a)) for step, (s, a) in sorted(per_step.items())}
+
+
 def read_value_curves(folder: Path, last_step: int) -> tuple[np.ndarray, dict[int, np.ndarray]]:
     """(grid, {step: normalised value curve}): every evaluation's curve from value_curves.npz (runs with
     --save-value-curves), else the end-of-training curve of value_curve.npz at the run's last step."""

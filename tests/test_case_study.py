@@ -76,10 +76,12 @@ def test_tiny_case_study_records_and_plots_every_file(tmp_path):
 
     out = tmp_path / "figures"
     plot_case_study.main(["--results", str(results), "--out", str(out)])
-    assert sorted(p.name for p in out.iterdir()) == FILES_WRITTEN
+    # runs of this code save their evaluation actions: the action figure is drawn too
+    assert sorted(p.name for p in out.iterdir()) == sorted([*FILES_WRITTEN, "actions_non-bias.png"])
     table = (out / "results.md").read_text()
-    # one row in each of our 6 tables, and the authors' rates beside ours
-    assert table.count("| non-bias | TD3 | ") == 7 and table.count("| bias | ALH-a | ") == 7
+    # one row in each of our 7 tables, and the authors' rates beside ours
+    assert table.count("| non-bias | TD3 | ") == 8 and table.count("| bias | ALH-a | ") == 8
+    assert json.loads((results / folders[0] / "done.json").read_text())["provenance"]["cpu"]
     assert table.count("| non-bias | TD3 (authors) |") == 1  # the arrival row; they have no step 300 or 600
     assert "return @ 600" in table and "near 480 @ 300" in table and "peak @ 600" in table
     plot_case_study.main(["--results", str(results), "--out", str(tmp_path / "plain"), "--no-authors"])
@@ -235,9 +237,11 @@ FAKE_RUNS = {
 }
 
 
-def write_fake_run(results, agent, scheme, seed, near_counts, ret, stopped=None):
-    """A finished run folder as case_study.py leaves it: at each step, 10 evaluation episodes of 1 state each;
-    ``stopped``: the step at which the run stopped on a non-finite loss (it has the evaluations before it)."""
+def write_fake_run(results, agent, scheme, seed, near_counts, ret, stopped=None, provenance=None):
+    """A finished run folder as case_study.py leaves it: at each step, 10 evaluation episodes of 1 state each
+    (with ``provenance``, as runs since it is recorded leave it: 2 states each, the first with its action, +1 at
+    480 and -1 at 240); ``stopped``: the step at which the run stopped on a non-finite loss (it has the
+    evaluations before it)."""
     folder = results / f"{agent}__{scheme}__seed{seed}"
     folder.mkdir(parents=True)
     steps = STEPS[: len(near_counts)]
@@ -245,8 +249,15 @@ def write_fake_run(results, agent, scheme, seed, near_counts, ret, stopped=None)
         f.write("step,mean,std," + ",".join(f"return_{i}" for i in range(10)) + "\n")
         for step in steps:
             f.write(f"{step},{ret},0.0," + ",".join([str(ret)] * 10) + "\n")
-    episodes = {f"step{step}_episode{i}": state.reshape(1, 1)
-                for step, k in zip(steps, near_counts, strict=True) for i, state in enumerate(at_480(k))}
+    episodes = {}
+    for step, k in zip(steps, near_counts, strict=True):
+        for i, state in enumerate(at_480(k)):
+            key = f"step{step}_episode{i}"
+            if provenance is None:
+                episodes[key] = state.reshape(1, 1)
+            else:
+                episodes[key] = np.array([[state], [state]])
+                episodes[f"{key}_actions"] = np.array([[1.0 if state == 480.0 else -1.0]])
     np.savez(folder / "eval_states.npz", **episodes)
     grid = np.linspace(0, 600, 601)
     np.savez(folder / "value_curve.npz", grid=grid, raw=grid * seed, normalised=grid / 600)
@@ -254,6 +265,8 @@ def write_fake_run(results, agent, scheme, seed, near_counts, ret, stopped=None)
     done = {"agent": agent, "scheme": scheme, "seed": seed, "wall_s": 60.0 * seed, "resumed": resumed}
     if stopped is not None:
         done["stopped"] = {"step": stopped, "loss": "qf1_loss", "value": "inf"}
+    if provenance is not None:
+        done["provenance"] = provenance
     (folder / "done.json").write_text(json.dumps(done))
 
 
@@ -272,7 +285,7 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
     assert [s.splitlines()[0] for s in sections] == [
         "Arrival at s = 480, per seed", "Arrival rate over seeds", "Return and time near s = 480 at fixed steps",
         "Where the evaluation states are at the end", "Where the value curve peaks", "Per seed, non-bias scheme",
-        "Per seed, bias scheme", "Time per run"]
+        "Per seed, bias scheme", "Time per run", "Where the runs came from"]
     rows = [[line for line in s.splitlines() if line.startswith("|")] for s in sections]
     assert rows[0] == [
         "| scheme | agent | seed 1 | seed 2 |",
@@ -328,7 +341,7 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
         assert section.rstrip().splitlines()[-1].startswith(
             ("Arrival step of each run", "'arrived'", "'return'", "Fractions of the evaluation states",
              "State s where", "Each cell",
-             "Wall time of each run"))
+             "Wall time of each run", "From each run's done.json"))
 
 
 def fake_authors_run(seed, near_counts, ret, peak):
@@ -472,3 +485,38 @@ def test_figures_draw_no_panel_for_an_agent_without_runs_under_a_scheme(fake_res
         ("td3", "non-bias"), ("alh-a", "non-bias"), ("alh-g", "bias"), ("alh-a", "bias")]
     assert sum(ax.axison for ax in fig.axes) == 4  # a 2 x 2 grid: no empty panel for bias TD3
     figures.plt.close(fig)
+
+
+ORIGIN = {"commit": "a" * 40, "clean": True, "cpu": "AMD EPYC", "torch": "2.13.0+cpu", "gymnasium": "1.4.0",
+          "mujoco": "4.1.0", "numpy": "2.4.6"}
+
+
+def test_every_agent_table_the_planned_comparisons_and_where_the_runs_came_from(tmp_path):
+    """Scaled TD3 arrives in both seeds, ALH-g scaled in none, ALH-g scaled with M on raw states in one: the tables
+    say so with exact Wilson intervals and Fisher p values, and name the revisions and CPUs."""
+    results = tmp_path / "results"
+    for seed in (1, 2):
+        write_fake_run(results, "td3-scaled", "non-bias", seed, [0, 6, 7, 9], 2.0)
+        write_fake_run(results, "alh-g-scaled", "non-bias", seed, [0, 0, 0, 0], -1.0)
+        write_fake_run(results, "alh-g-scaled-m-raw", "non-bias", seed, [0, 0, 0, 9 * (seed == 1)], 1.0,
+                       provenance={**ORIGIN, "clean": seed == 1})
+    runs = case_study_runs.load_results(results)
+    arms = case_study_report.arms_table(runs).splitlines()
+    assert arms[2].startswith("| TD3 scaled | scaled | – | 2/2 = 1.00 [0.34, 1.00] | 2 | 0 | 2.00 ± 0.00 |")
+    assert arms[3].startswith("| ALH-g scaled | scaled | scaled | 0/2 = 0.00 [0.00, 0.66] | 0 | 2 | -1.00 ± 0.00 |")
+    assert arms[4].startswith("| ALH-g scaled, M raw | scaled | raw | 1/2 = 0.50 [0.09, 0.91] | 1 | 1 | 1.00 ± 0.00 |")
+    planned = case_study_report.planned_table(runs).splitlines()
+    # both planned comparisons whose agents are here: 1/2 against 0/2 and against 2/2, each p = 1 by Fisher
+    assert planned[2] == ("| ALH-g scaled, M raw | ALH-g scaled | M's input (raw against scaled), scaled networks "
+                          "| 1/2 = 0.50 [0.09, 0.91] | 0/2 = 0.00 [0.00, 0.66] | 1.000 |")
+    assert planned[3].startswith("| ALH-g scaled, M raw | TD3 scaled | a hypothesis from M on raw states, or none")
+    assert len(planned) == 6 and planned[5].startswith("2 of the 13 comparisons planned")
+    assert "0.05 / 13 = 0.0038" in planned[5]
+    origin = case_study_report.provenance_table(runs).splitlines()
+    assert origin[2] == "| non-bias | TD3 scaled | 2 | not recorded | – | – |"
+    assert origin[4] == ("| non-bias | ALH-g scaled, M raw | 2 | aaaaaaa, aaaaaaa (changed tree) | AMD EPYC "
+                         "| 2.13.0+cpu, 1.4.0, 4.1.0, 2.4.6 |")
+    # the state-action pairs: each episode's first state beside its action
+    states, actions = runs[("alh-g-scaled-m-raw", "non-bias")][0]["state_actions"][400]
+    assert sorted(zip(states.tolist(), actions.tolist(), strict=True)) == [(240.0, -1.0)] + [(480.0, 1.0)] * 9
+    assert runs[("td3-scaled", "non-bias")][0]["state_actions"] == {}

@@ -18,7 +18,7 @@ from tests.test_sweep import write_run
 
 MIN_TEXT_PIXELS = 9.5  # 7 points at 100 dpi: the smallest text that stays legible at the figure's own width
 MAX_WIDTH_PIXELS = 1000
-KEYED = ("curves_", "ablations_", "offline_", "value_curves", "authors_curves", "overview")  # with a legend
+KEYED = ("curves_", "ablations_", "offline_", "value_curves", "authors_curves", "overview", "actions")  # legend
 
 
 @pytest.fixture
@@ -129,3 +129,17 @@ def test_the_overview_figure_of_the_committed_results_fits_its_canvas(tmp_path, 
     for ax in (cheetah, hopper):  # 2 variants x 3 steps x ours and theirs, each a point with its interval
         assert len(ax.containers) == 12
     assert [t.get_text() for t in arrivals.get_yticklabels()] == ["TD3", "ALH-a"]  # the non-bias agents given
+
+
+def test_the_action_figure_fits_its_canvas_with_the_legend_outside_the_panels(tmp_path, figures):
+    from tests.test_case_study import ORIGIN
+
+    for agent in ("td3-scaled", "alh-g-scaled", "alh-g-scaled-m-raw", "alh-a-no-adaptation-scaled"):
+        for seed in (1, 2):
+            write_fake_run(tmp_path / "results", agent, "non-bias", seed, [0, 3, 6, 9 * (seed == 1)], 1.0,
+                           provenance=ORIGIN)
+    plot_case_study.main(["--results", str(tmp_path / "results"), "--out", str(tmp_path / "out"), "--no-authors"])
+    fig, dpi = figures["actions_non-bias.png"]
+    assert_readable("actions_non-bias.png", fig, dpi)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert titles[0] == "TD3 scaled\n1 at 480, 1 mostly at 240" and len(titles) == 4
