@@ -199,7 +199,7 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
         if capture_video and idx == 0:
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
         env = gym.wrappers.RecordEpisodeStatistics(env)
-        if model is not None:
+        if model is not None:  # ALH: observations become [s, h'], h' adapting after every step
             env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis,
                                                hypothesis_input=hypothesis_input)
         env.action_space.seed(seed)
@@ -421,7 +421,7 @@ def main(args: Args):
                 o = torch.as_tensor(obs, dtype=torch.float32, device=device)
                 h = None
                 if model is not None:
-                    # ALH-a acts on the adaptive h' of the observation; ALH-g on the live h_0, or with
+                    # ALH: ALH-a acts on the adaptive h' of the observation; ALH-g on the live h_0, or with
                     # --authors-rollout on the stale h' that the last evaluation left.
                     if args.adaptive:
                         h = o[:, obs_dim:]
@@ -450,7 +450,7 @@ def main(args: Args):
             data = rb.sample(args.batch_size)
             s, a, r = data["obs"], data["actions"], data["rewards"]
             h = None
-            if model is not None:
+            if model is not None:  # ALH: the weak-model step, then one localized h per sample
                 s_m = s if hyp_input is None else hyp_input(s)  # the states M reads (--hypothesis-input-scale)
                 if global_step % args.delta_mem == 0:
                     hyp_losses = model.weak_model_update(s_m, a, r)

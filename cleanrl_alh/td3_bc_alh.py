@@ -248,7 +248,7 @@ def make_eval_env(env_spec, obs_mean, obs_std, model=None, adaptive=True, reset_
     env = gym.make(env_spec)
     space = gym.spaces.Box(-np.inf, np.inf, env.observation_space.shape, np.float32)
     env = gym.wrappers.TransformObservation(env, lambda o: ((o - obs_mean) / obs_std).astype(np.float32), space)
-    if model is not None:
+    if model is not None:  # ALH: observations become [s, h'], h' adapting after every step
         env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis)
     return env
 
@@ -355,7 +355,7 @@ def main(args: Args):
     n_rows = len(arrays["obs"])
     action_low_t = torch.as_tensor(action_space.low, dtype=torch.float32, device=device)
     action_high_t = torch.as_tensor(action_space.high, dtype=torch.float32, device=device)
-    model = build_model(args, obs_dim, action_space.shape[0], device)
+    model = build_model(args, obs_dim, action_space.shape[0], device)  # ALH: M, phi and h_0 (None without)
     critic = not args.bc_only
 
     actor, qf1, qf2 = build_agent(args, obs_dim, action_space, device)
@@ -403,7 +403,7 @@ def main(args: Args):
         data = {name: tensor[idx] for name, tensor in buffer.items()}
         s, a, r = data["obs"], data["actions"], data["rewards"]
         h = None
-        if model is not None:
+        if model is not None:  # ALH: the weak-model step, then one localized h per sample
             if global_step % args.delta_mem == 0:
                 hyp_losses = model.weak_model_update(s, a, r)  # on normalised states and raw rewards
             indices = model.localization_indices(args.batch_size, b_mini)
