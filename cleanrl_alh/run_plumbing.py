@@ -139,18 +139,22 @@ RUN_RULES = {
     "checkpoint_frequency": (non_negative, "non-negative (0: no checkpoints)"),
     "torch_threads": (non_negative, "non-negative (0: torch's default)"),
 }
-# The online scripts' shared ones; each adds its own (learning rates, noise, delays).
-ONLINE_RULES = {
+# Every learner's (online and offline); each script adds its own (learning rates, noise, delays).
+LEARNER_RULES = {
     "seed": NUMPY_SEED,
     "total_timesteps": (positive, "positive"),
-    "buffer_size": (positive, "positive"),
     "gamma": (lambda x: 0 <= x <= 1, "in [0, 1]"),
     "tau": (lambda x: 0 < x <= 1, "in (0, 1]"),
     "batch_size": (positive, "positive"),
-    "learning_starts": (non_negative, "non-negative"),
     "hidden_dim": (positive, "positive"),
     **HYPOTHESIS_RULES,
     **RUN_RULES,
+}
+# The online scripts' shared ones: a replay buffer that fills from the environment.
+ONLINE_RULES = {
+    **LEARNER_RULES,
+    "buffer_size": (positive, "positive"),
+    "learning_starts": (non_negative, "non-negative"),
 }
 # Flags that may differ between a checkpoint and the run that resumes it: run control, and outputs that change
 # no number of the run (evaluation draws no random numbers; value curves only read the critics).

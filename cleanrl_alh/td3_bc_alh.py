@@ -18,9 +18,7 @@ import torch.nn.functional as F
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
 from cleanrl_alh.minari_datasets import load_dataset, model_file_env
 from cleanrl_alh.run_plumbing import (
-    HYPOTHESIS_RULES,
-    NUMPY_SEED,
-    RUN_RULES,
+    LEARNER_RULES,
     ConfigError,
     Run,
     check_alh_only,
@@ -29,6 +27,7 @@ from cleanrl_alh.run_plumbing import (
     check_ranges,
     evaluation_episodes,
     evaluation_mode,
+    finite_non_negative,
     given_flags,
     hypothesis_checkpoint,
     load_checkpoint,
@@ -157,19 +156,12 @@ HYPOTHESIS_FIELDS = ABLATION_FIELDS + ["hypothesis_dim", "hypothesis_hidden_dim"
                                        "hypothesis_noise_scale", "hypothesis_distance"]
 # Every numeric flag and what it must be, checked before anything is built (a test walks them all).
 NUMERIC_RULES = {
-    "seed": NUMPY_SEED,
-    "total_timesteps": (positive, "positive"),
+    **LEARNER_RULES,
     "learning_rate": (positive, "positive"),
-    "gamma": (lambda x: 0 <= x <= 1, "in [0, 1]"),
-    "tau": (lambda x: 0 < x <= 1, "in (0, 1]"),
-    "batch_size": (positive, "positive"),
     "policy_noise": (non_negative, "non-negative"),
     "noise_clip": (non_negative, "non-negative"),
     "policy_frequency": (positive, "positive"),
-    "alpha": (lambda x: np.isfinite(x) and x >= 0, "a finite non-negative number"),
-    "hidden_dim": (positive, "positive"),
-    **HYPOTHESIS_RULES,
-    **RUN_RULES,
+    "alpha": (finite_non_negative, "a finite non-negative number"),
 }
 STATE_EPS = 1e-3  # added to the std, as in TD3+BC
 
