@@ -259,7 +259,8 @@ def outcome(run, step: int) -> str:
 
 def plot_actions(runs, path: Path, step: int, scheme: str = "non-bias") -> bool:
     """Where each agent's policy pushes from each state at ``step``: every evaluation action against the state it
-    was chosen in (the runs that saved actions), coloured by where the run's evaluation mostly is, with the
+    was chosen in (saved, or the state's change s' - s for runs from before actions were saved, marked in the
+    panel's title), coloured by where the run's evaluation mostly is, with the
     agent's median value curve on a second axis. Returns False (no figure) where no run saved actions."""
     agents = [a for a in AGENTS if (a, scheme) in runs
               and any(step in r.get("state_actions", {}) for r in runs[(a, scheme)])]
@@ -288,7 +289,9 @@ def plot_actions(runs, path: Path, step: int, scheme: str = "non-bias") -> bool:
             value_ax.set_ylim(-0.05, 1.05)
             value_ax.set_yticks([])
         tally = ", ".join(f"{n} {w}" for w, n in counts.items() if n)
-        ax.set_title(f"{LABELS[agent]}\n{tally}", fontsize=8)
+        recovered = sum(not run.get("actions_saved", True) for run in seeds)
+        note = "" if not recovered else " (actions: s' - s)" if recovered == len(seeds) else f" ({recovered}: s' - s)"
+        ax.set_title(f"{LABELS[agent]}{note}\n{tally}", fontsize=8)
         ax.tick_params(labelsize=7)
     for ax in axes.flat[len(agents):]:
         ax.axis("off")

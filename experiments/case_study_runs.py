@@ -56,11 +56,26 @@ def fraction_near_maximum(states: np.ndarray, band: tuple[float, float] = NEAR_B
     return float(np.mean(in_band(states, band)))
 
 
+def executed_actions(states: np.ndarray) -> np.ndarray:
+    """The actions an episode executed, from its T + 1 states: MultiNormEnv moves s' = float32(s + clip(a, -6, 6))
+    and evaluation adds no noise, so each action is the change of the state, to within a float32 rounding of s
+    (and of the [-1, 1] map for scaled runs: below 1e-4 on [0, 600]). Runs from before actions were saved get
+    theirs this way."""
+    return np.diff(states.reshape(-1))
+
+
+def saved_actions(path: Path) -> bool:
+    """Whether an eval_states.npz holds the actions themselves (runs since --save-eval-states keeps them)."""
+    with np.load(path) as data:
+        return any(key.endswith("_actions") for key in data.files)
+
+
 def load_results(results: Path) -> dict[tuple[str, str], list[dict]]:
     """{(agent, scheme): [per-seed dict]} of the finished runs of ``results`` ({} for none), seeds ascending.
     Each dict: seed, steps, returns, states ({step: states}), near ({step: fraction near 480}), values ({step:
     normalised value curve}), value_grid, value_peak ({step: s of the curve's maximum}), state_actions ({step:
-    (states, the actions chosen there)}, {} for runs that did not save actions),
+    (states, the actions chosen there)}: saved, or recovered from the states by executed_actions), actions_saved
+    (whether the run saved its actions),
     wall_s (None where the run was finished by a resumed invocation), stopped (the step of a stop on a non-finite
     loss, or None) and provenance (done.json's, None for runs from before it was recorded);
     experiments/authors_runs.py builds the same dicts from the authors' runs."""
@@ -74,7 +89,8 @@ def load_results(results: Path) -> dict[tuple[str, str], list[dict]]:
             {"seed": seed, "steps": steps, "returns": returns, "states": states,
              "near": {step: fraction_near_maximum(x) for step, x in states.items()}, "values": values,
              "value_grid": grid, "value_peak": {step: float(grid[np.argmax(v)]) for step, v in values.items()},
-             "state_actions": read_state_actions(folder / "eval_states.npz"),
+             "state_actions": read_state_actions(folder / "eval_states.npz", executed_actions),
+             "actions_saved": saved_actions(folder / "eval_states.npz"),
              "wall_s": None if done.get("resumed") else done.get("wall_s"),
              "stopped": done["stopped"]["step"] if done.get("stopped") else None,
              "provenance": done.get("provenance")})

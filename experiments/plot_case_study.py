@@ -7,7 +7,8 @@
         --out experiments/results/case_study_sac/figures_beside_td3
 
 Several --results folders make one report of all their runs (SAC's grid beside TD3's, say); an agent and
-scheme present in two of them is an error, so no run is counted twice.
+scheme present in two of them is an error, so no run is counted twice (with --agents or --schemes, only among
+those asked for).
 
 Reaching the global maximum s = 480 is an event of single seeds (some seeds of an agent find it,
 others never do), so everything here is reported per seed first, then as a rate over seeds.
@@ -64,12 +65,14 @@ def main(argv=None):
         if not loaded:
             raise SystemExit(f"plot_case_study.py: error: no finished runs in {folder}; run experiments/case_study.py")
         for key, seeds in loaded.items():
+            if (opts.agents is not None and key[0] not in opts.agents) or (opts.schemes is not None
+                                                                           and key[1] not in opts.schemes):
+                continue  # not asked for: also not counted twice
             if key in runs:
                 raise SystemExit(f"plot_case_study.py: error: {key[0]} under the {key[1]} scheme is in two --results "
                                  f"folders (the second: {folder}); give each agent's runs once")
             runs[key] = [r for r in seeds if opts.seeds is None or r["seed"] <= opts.seeds]
-    runs = {key: seeds for key, seeds in runs.items() if seeds and (opts.agents is None or key[0] in opts.agents)
-            and (opts.schemes is None or key[1] in opts.schemes)}
+    runs = {key: seeds for key, seeds in runs.items() if seeds}
     if not runs:
         raise SystemExit(f"plot_case_study.py: error: no finished run has a seed from 1 to {opts.seeds}")
     authors = {key: seeds for key, seeds in case_study_runs().items() if key in runs} if opts.authors else {}

@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import re
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -82,16 +83,26 @@ def read_eval_states(path: Path, what: str = "") -> dict[int, np.ndarray]:
     return {step: np.concatenate(parts) for step, parts in sorted(per_step.items())}
 
 
-def read_state_actions(path: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+def read_state_actions(path: Path, from_states: Callable[[np.ndarray], np.ndarray] | None = None
+                       ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """{evaluation step: (states, actions)}, each action beside the state it was chosen in (every episode's states
-    but its last), of the runs that saved actions (--save-eval-states since it keeps them); {} for the others."""
+    but its last), of the runs that saved actions (--save-eval-states since it keeps them); {} for the others. With
+    ``from_states``, an episode without saved actions (of two states or more) gets ``from_states(its states)``: the
+    actions recovered from the states, where the environment allows it."""
     per_step = defaultdict(lambda: ([], []))
     with np.load(path) as data:
         for key in data.files:
-            if (match := re.fullmatch(r"step(\d+)_episode\d+", key)) and f"{key}_actions" in data.files:
-                states, actions = per_step[int(match.group(1))]
-                states.append(data[key][:-1].reshape(-1))
-                actions.append(data[f"{key}_actions"].reshape(-1))
+            if not (match := re.fullmatch(r"step(\d+)_episode\d+", key)):
+                continue
+            if f"{key}_actions" in data.files:
+                actions = data[f"{key}_actions"].reshape(-1)
+            elif from_states is not None and len(data[key]) > 1:
+                actions = from_states(data[key])
+            else:
+                continue
+            states, kept = per_step[int(match.group(1))]
+            states.append(data[key][:-1].reshape(-1))
+            kept.append(actions)
     return {step: (np.concatenate(s), np.concatenate(a)) for step, (s, a) in sorted(per_step.items())}
 
 

@@ -17,6 +17,7 @@ from experiments import (
     plot_case_study,
     stats,
 )
+from experiments import runs as runs_module
 from tests.conftest import episode_states
 
 FILES_WRITTEN = ["authors_curves.png", "eval_returns.png", "results.md", "state_distribution_bias.png",
@@ -520,3 +521,83 @@ def test_every_agent_table_the_planned_comparisons_and_where_the_runs_came_from(
     states, actions = runs[("alh-g-scaled-m-raw", "non-bias")][0]["state_actions"][400]
     assert sorted(zip(states.tolist(), actions.tolist(), strict=True)) == [(240.0, -1.0)] + [(480.0, 1.0)] * 9
     assert runs[("td3-scaled", "non-bias")][0]["state_actions"] == {}
+
+
+def test_actions_recovered_from_the_states_are_the_executed_ones(tmp_path):
+    """Runs from before evaluation actions were saved get them from the states' changes (MultiNormEnv moves
+    s' = s + clip(a)): on real episodes, raw and through the [-1, 1] map of scaled runs, within 1e-4 of the
+    executed actions, and the run is marked as not having saved them."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers MultiNormEnv-v0)
+
+    env = gym.make("MultiNormEnv-v0")
+    rng = np.random.default_rng(0)
+    saved, bare = {}, {}
+    for episode in range(3):
+        obs, _ = env.reset(seed=episode)
+        states, actions = [obs], []
+        done = False
+        while not done:
+            action = rng.uniform(-8.0, 8.0, size=1).astype(np.float32)  # beyond the bound: the env clips it
+            obs, _, terminated, truncated, _ = env.step(action)
+            states.append(obs)
+            actions.append(np.clip(action, -6.0, 6.0))
+            done = terminated or truncated
+        states = np.array(states, dtype=np.float32)
+        if episode == 2:  # the raw state a scaled run saves: through (s - 300) / 300 and back, in float32
+            states = (((states - 300) / np.float32(300)).astype(np.float32) * np.float32(300) + 300).astype(np.float32)
+        key = f"step5000_episode{episode}"
+        saved.update({key: states, f"{key}_actions": np.array(actions)})
+        bare[key] = states
+    np.savez(tmp_path / "saved.npz", **saved)
+    np.savez(tmp_path / "bare.npz", **bare)
+    expected_states, expected_actions = runs_module.read_state_actions(tmp_path / "saved.npz")[5000]
+    states, actions = runs_module.read_state_actions(tmp_path / "bare.npz", case_study_runs.executed_actions)[5000]
+    assert len(actions) == len(expected_actions) > 100
+    np.testing.assert_array_equal(states, expected_states)
+    assert np.abs(actions - expected_actions).max() < 1e-4
+    assert runs_module.read_state_actions(tmp_path / "bare.npz") == {}
+    assert case_study_runs.saved_actions(tmp_path / "saved.npz") and not case_study_runs.saved_actions(
+        tmp_path / "bare.npz")
+
+
+def test_compare_reruns_finds_identical_and_changed_runs(tmp_path, capsys):
+    """compare_reruns.py: a copied run is identical; one whose later returns changed differs from that step on,
+    by that much, with both arrivals; runs of only one folder are left out."""
+    from experiments import compare_reruns
+
+    original, rerun = tmp_path / "original", tmp_path / "rerun"
+    for seed in (1, 2, 3):
+        write_fake_run(original, "alh-g", "non-bias", seed, [0, 9, 9], -1.0)
+    for seed in (1, 2):
+        shutil.copytree(original / f"alh-g__non-bias__seed{seed}", rerun / f"alh-g__non-bias__seed{seed}")
+    write_fake_run(rerun / "x", "alh-g", "non-bias", 2, [0, 0, 9], -1.0)  # seed 2 again, later arrival
+    changed = rerun / "alh-g__non-bias__seed2"
+    shutil.rmtree(changed)
+    shutil.move(rerun / "x" / "alh-g__non-bias__seed2", changed)
+    rows = (changed / "eval.csv").read_text().splitlines()
+    rows[3] = rows[3].replace("-1.0", "-1.25")
+    (changed / "eval.csv").write_text("\n".join(rows) + "\n")
+    text = compare_reruns.main(["--original", str(original), "--rerun", str(rerun)]).splitlines()
+    assert text[2] == "| ALH-g | non-bias | 1 | identical | – | 0 | 200, 200 |"
+    assert text[3] == f"| ALH-g | non-bias | 2 | differs | {STEPS[2]} | 0.25 | 200, {STEPS[2]} |"
+    assert text[-1] == "ALH-g (non-bias): 1 of 2 runs identical, 1 of 2 with the same arrival step."
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit, match="no finished run"):
+        compare_reruns.main(["--original", str(original), "--rerun", str(tmp_path / "empty")])
+
+
+def test_an_agent_in_two_results_folders_is_refused_unless_left_out(tmp_path):
+    """plot_case_study.py counts no run twice: an agent and scheme in two --results folders is an error, except
+    where --agents leaves that agent out of the report."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    for folder in (first, second):
+        write_fake_run(folder, "td3", "non-bias", 1, [0, 0, 0, 0], -4.0)
+    write_fake_run(first, "alh-g", "non-bias", 1, [0, 9, 9, 9], 1.0)
+    with pytest.raises(SystemExit, match="td3 under the non-bias scheme is in two --results folders"):
+        plot_case_study.main(["--results", str(first), str(second), "--no-authors", "--out", str(tmp_path / "a")])
+    plot_case_study.main(["--results", str(first), str(second), "--agents", "alh-g", "--no-authors",
+                          "--out", str(tmp_path / "b")])
+    assert "| non-bias | ALH-g |" in (tmp_path / "b" / "results.md").read_text()
+    assert "| TD3 |" not in (tmp_path / "b" / "results.md").read_text()
