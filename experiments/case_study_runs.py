@@ -14,6 +14,7 @@ from experiments.runs import (
     EVAL,
     finished_runs,
     read_done,
+    read_eval_arrays,
     read_eval_csv,
     read_eval_states,
     read_state_actions,
@@ -64,10 +65,10 @@ def executed_actions(states: np.ndarray) -> np.ndarray:
     return np.diff(states.reshape(-1))
 
 
-def saved_actions(path: Path) -> bool:
-    """Whether an eval_states.npz holds the actions themselves (runs since --save-eval-states keeps them)."""
-    with np.load(path) as data:
-        return any(key.endswith("_actions") for key in data.files)
+def saved_actions(arrays: dict[str, np.ndarray]) -> bool:
+    """Whether an eval_states.npz's arrays (read_eval_arrays) hold the actions themselves (runs since
+    --save-eval-states keeps them)."""
+    return any(key.endswith("_actions") for key in arrays)
 
 
 def load_results(results: Path) -> dict[tuple[str, str], list[dict]]:
@@ -82,15 +83,16 @@ def load_results(results: Path) -> dict[tuple[str, str], list[dict]]:
     runs = defaultdict(list)
     for folder, agent, scheme, seed in finished_runs(results):
         steps, returns = read_eval_csv(folder / EVAL)
-        states = read_eval_states(folder / "eval_states.npz")
+        arrays = read_eval_arrays(folder / "eval_states.npz")
+        states = read_eval_states(arrays)
         grid, values = read_value_curves(folder, int(steps[-1]))
         done = read_done(folder)
         runs[(agent, scheme)].append(
             {"seed": seed, "steps": steps, "returns": returns, "states": states,
              "near": {step: fraction_near_maximum(x) for step, x in states.items()}, "values": values,
              "value_grid": grid, "value_peak": {step: float(grid[np.argmax(v)]) for step, v in values.items()},
-             "state_actions": read_state_actions(folder / "eval_states.npz", executed_actions),
-             "actions_saved": saved_actions(folder / "eval_states.npz"),
+             "state_actions": read_state_actions(arrays, executed_actions),
+             "actions_saved": saved_actions(arrays),
              "wall_s": None if done.get("resumed") else done.get("wall_s"),
              "stopped": done["stopped"]["step"] if done.get("stopped") else None,
              "provenance": done.get("provenance")})

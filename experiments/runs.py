@@ -20,7 +20,7 @@ import numpy as np
 from experiments.common import DONE, read_done
 
 __all__ = ["EVAL", "FOLDER", "RETURN", "SCORE", "eval_columns", "finished_runs", "read_done", "read_eval_csv",
-           "read_eval_states", "read_value_curves", "sweep_curves", "sweep_runs", "value_column"]
+           "read_eval_arrays", "read_eval_states", "read_value_curves", "sweep_curves", "sweep_runs", "value_column"]
 
 FOLDER = re.compile(r"^(?P<a>[^_]+(?:_[^_]+)*?)__(?P<b>[\w-]+)__seed(?P<seed>\d+)$")
 EVAL = "eval.csv"
@@ -70,39 +70,48 @@ def sweep_curves(results: Path, column: str | None = None) -> dict[str, dict[str
     return runs
 
 
-def read_eval_states(path: Path, what: str = "") -> dict[int, np.ndarray]:
+def read_eval_arrays(path: Path) -> dict[str, np.ndarray]:
+    """Every array of an eval_states.npz, read once: an npz archive decompresses an array again at each lookup,
+    so readers that look at one file several times share this."""
+    with np.load(path) as data:
+        return {key: data[key] for key in data.files}
+
+
+def read_eval_states(source: Path | dict[str, np.ndarray], what: str = "") -> dict[int, np.ndarray]:
     """{evaluation step: every state visited by that evaluation's episodes, flattened}; ``what`` = "actions" or
-    "h_norms": the executed actions or the norms of h' instead (runs that saved them), or {} for a run without."""
+    "h_norms": the executed actions or the norms of h' instead (runs that saved them), or {} for a run without.
+    ``source``: an eval_states.npz, or its arrays (read_eval_arrays)."""
+    data = source if isinstance(source, dict) else read_eval_arrays(source)
     per_step = defaultdict(list)
     # keys step{k}_episode{i} hold an episode's states, step{k}_episode{i}_{what} its actions or h' norms
     pattern = re.compile(r"step(\d+)_episode\d+" + (f"_{what}" if what else ""))
-    with np.load(path) as data:
-        for key in data.files:
-            if match := pattern.fullmatch(key):
-                per_step[int(match.group(1))].append(data[key].reshape(-1))
+    for key, array in data.items():
+        if match := pattern.fullmatch(key):
+            per_step[int(match.group(1))].append(array.reshape(-1))
     return {step: np.concatenate(parts) for step, parts in sorted(per_step.items())}
 
 
-def read_state_actions(path: Path, from_states: Callable[[np.ndarray], np.ndarray] | None = None
+def read_state_actions(source: Path | dict[str, np.ndarray],
+                       from_states: Callable[[np.ndarray], np.ndarray] | None = None
                        ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """{evaluation step: (states, actions)}, each action beside the state it was chosen in (every episode's states
     but its last), of the runs that saved actions (--save-eval-states since it keeps them); {} for the others. With
     ``from_states``, an episode without saved actions (of two states or more) gets ``from_states(its states)``: the
-    actions recovered from the states, where the environment allows it."""
+    actions recovered from the states, where the environment allows it. ``source`` as for read_eval_states."""
+    data = source if isinstance(source, dict) else read_eval_arrays(source)
     per_step = defaultdict(lambda: ([], []))
-    with np.load(path) as data:
-        for key in data.files:
-            if not (match := re.fullmatch(r"step(\d+)_episode\d+", key)):
-                continue
-            if f"{key}_actions" in data.files:
-                actions = data[f"{key}_actions"].reshape(-1)
-            elif from_states is not None and len(data[key]) > 1:
-                actions = from_states(data[key])
-            else:
-                continue
-            states, kept = per_step[int(match.group(1))]
-            states.append(data[key][:-1].reshape(-1))
-            kept.append(actions)
+    for key, episode in data.items():
+        if not (match := re.fullmatch(r"step(\d+)_episode\d+", key)):
+            continue
+        if f"{key}_actions" in data:
+            actions = data[f"{key}_actions"].reshape(-1)
+        elif from_states is not None and len(episode) > 1:
+            actions = from_states(episode)
+        else:
+            continue
+        states, kept = per_step[int(match.group(1))]
+        states.append(episode[:-1].reshape(-1))
+        kept.append(actions)
     return {step: (np.concatenate(s), np.concatenate(a)) for step, (s, a) in sorted(per_step.items())}
 
 

@@ -558,8 +558,14 @@ def test_actions_recovered_from_the_states_are_the_executed_ones(tmp_path):
     np.testing.assert_array_equal(states, expected_states)
     assert np.abs(actions - expected_actions).max() < 1e-4
     assert runs_module.read_state_actions(tmp_path / "bare.npz") == {}
-    assert case_study_runs.saved_actions(tmp_path / "saved.npz") and not case_study_runs.saved_actions(
-        tmp_path / "bare.npz")
+    saved_arrays = runs_module.read_eval_arrays(tmp_path / "saved.npz")
+    assert case_study_runs.saved_actions(saved_arrays)
+    assert not case_study_runs.saved_actions(runs_module.read_eval_arrays(tmp_path / "bare.npz"))
+    from_arrays = runs_module.read_state_actions(saved_arrays)[5000]  # the arrays read once give what the file gives
+    np.testing.assert_array_equal(from_arrays[0], expected_states)
+    np.testing.assert_array_equal(from_arrays[1], expected_actions)
+    assert runs_module.read_eval_states(saved_arrays).keys() == runs_module.read_eval_states(
+        tmp_path / "saved.npz").keys() == {5000}
 
 
 def test_compare_reruns_finds_identical_and_changed_runs(tmp_path, capsys):
