@@ -586,9 +586,20 @@ def test_compare_reruns_finds_identical_and_changed_runs(tmp_path, capsys):
     rows[3] = rows[3].replace("-1.0", "-1.25")
     (changed / "eval.csv").write_text("\n".join(rows) + "\n")
     text = compare_reruns.main(["--original", str(original), "--rerun", str(rerun)]).splitlines()
-    assert text[2] == "| ALH-g | non-bias | 1 | identical | – | 0 | 200, 200 |"
-    assert text[3] == f"| ALH-g | non-bias | 2 | differs | {STEPS[2]} | 0.25 | 200, {STEPS[2]} |"
+    assert text[2] == f"| ALH-g | non-bias | 1 | {STEPS[2]} | identical | – | 0 | 200, 200 |"
+    assert text[3] == f"| ALH-g | non-bias | 2 | {STEPS[2]} | differs | {STEPS[2]} | 0.25 | 200, {STEPS[2]} |"
     assert text[-1] == "ALH-g (non-bias): 1 of 2 runs identical, 1 of 2 with the same arrival step."
+    for run in (rerun / "alh-g__non-bias__seed1", rerun / "alh-g__non-bias__seed2"):  # shorter reruns, no states
+        (run / "eval_states.npz").unlink()
+        (run / "eval.csv").write_text("\n".join((run / "eval.csv").read_text().splitlines()[:3]) + "\n")
+    text = compare_reruns.main(["--original", str(original), "--rerun", str(rerun)]).splitlines()
+    assert text[2] == f"| ALH-g | non-bias | 1 | {STEPS[1]} | identical | – | 0 | – |"
+    assert text[3] == f"| ALH-g | non-bias | 2 | {STEPS[1]} | identical | – | 0 | – |"  # differs after STEPS[1]
+    assert text[-1] == "ALH-g (non-bias): 2 of 2 runs identical."
+    longer = original / "alh-g__non-bias__seed1" / "eval.csv"
+    longer.write_text("\n".join(longer.read_text().splitlines()[:2]) + "\n")
+    with pytest.raises(SystemExit, match="did not evaluate at"):
+        compare_reruns.main(["--original", str(original), "--rerun", str(rerun)])
     (tmp_path / "empty").mkdir()
     with pytest.raises(SystemExit, match="no finished run"):
         compare_reruns.main(["--original", str(original), "--rerun", str(tmp_path / "empty")])
