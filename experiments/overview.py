@@ -28,7 +28,7 @@ TASKS = {"HalfCheetah-v4": ("sweep_halfcheetah-150k", "HalfCheetah-v3", [50_000,
 VARIANTS = {"td3-alh-g": "ALH-g", "td3-alh-a": "ALH-a"}
 COLOURS = {"td3-alh-g": "tab:blue", "td3-alh-a": "tab:orange"}
 CASE_STUDY_DEFAULT = [RESULTS / "case_study_controls", RESULTS / "case_study_input_scale",
-                      RESULTS / "case_study_30seeds"]
+                      RESULTS / "case_study_raw_rerun"]
 ARRIVAL_BY = 50_000
 OVERVIEW = Style(dpi=100, width=9.0)
 
