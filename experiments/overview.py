@@ -35,7 +35,7 @@ OVERVIEW = Style(dpi=100, width=9.0)
 
 def mujoco_differences(results: Path, task: str, authors: dict, authors_task: str, steps: list[int]) -> list[tuple]:
     """(variant, step, ours, theirs) of each ALH variant minus TD3 at each step: (difference of means, Welch 95%
-    interval, seeds) or None where that side has no such runs."""
+    interval, the variant's seeds, TD3's seeds) or None where that side has no such runs."""
     ours = sweep_curves(results).get(task, {}) if results.is_dir() else {}
     theirs = authors[authors_task]
     rows = []
@@ -45,7 +45,7 @@ def mujoco_differences(results: Path, task: str, authors: dict, authors_task: st
             for group in (ours, theirs):
                 if variant in group and "td3-plain" in group:
                     x, y = values_at(group[variant], step), values_at(group["td3-plain"], step)
-                    cells.append((*welch_interval(x, y), len(x)))
+                    cells.append((*welch_interval(x, y), len(x), len(y)))
                 else:
                     cells.append(None)
             rows.append((variant, step, *cells))
@@ -73,23 +73,37 @@ def case_study(folders: list[Path]) -> dict:
     return runs
 
 
+def seed_counts(seeds: dict) -> str:
+    """'ours 5 seeds, authors' 10', or each variant's count where a side's variants differ."""
+    parts = []
+    for who, counts in seeds.items():
+        if len(set(counts.values())) == 1:
+            parts.append(f"{who} {next(iter(counts.values()))} seeds")
+        else:
+            names = {"td3-plain": "TD3", **VARIANTS}
+            parts.append(f"{who}: " + ", ".join(f"{names[v]} {n}" for v, n in counts.items()))
+    return "\n".join(parts)
+
+
 def draw(folders: list[Path], out: Path) -> None:
     authors = mujoco_runs()
     fig, axes = plt.subplots(1, 3, figsize=(OVERVIEW.width, 3.6), layout="constrained",
                              gridspec_kw={"width_ratios": [1, 1, 1.35]})
     for ax, (task, (folder, authors_task, steps)) in zip(axes, TASKS.items(), strict=False):
+        seeds = {}  # {side: {variant: seeds}}, for the title: a sweep can be part way to its seeds
         for variant, step, ours, theirs in mujoco_differences(RESULTS / folder, task, authors, authors_task, steps):
             x = steps.index(step) + (-0.2 if variant == "td3-alh-g" else 0.1)
             for offset, cell, fill, who in ((0.0, ours, True, "ours"), (0.1, theirs, False, "authors'")):
                 if cell is None:
                     continue
-                diff, low, high, n = cell
+                diff, low, high, n, n_td3 = cell
+                seeds.setdefault(who, {}).update({"td3-plain": n_td3, variant: n})
                 ax.errorbar(x + offset, diff, yerr=[[diff - low], [high - diff]], fmt="o", ms=4, capsize=2,
                             color=COLOURS[variant], mfc=COLOURS[variant] if fill else "white",
-                            label=f"{VARIANTS[variant]}, {who} ({n} seeds)")
+                            label=f"{VARIANTS[variant]}, {who}")
         ax.axhline(0, color="0.5", lw=0.8)
         ax.set_xticks(range(len(steps)), [f"{s // 1000}k" for s in steps])
-        ax.set_title(f"{task}: ALH minus TD3", fontsize=9)
+        ax.set_title(f"{task}: ALH minus TD3\n{seed_counts(seeds)}", fontsize=8)
         ax.set_xlabel("training step", fontsize=8)
         ax.tick_params(labelsize=8)
     axes[0].set_ylabel("evaluation return, 95% Welch CI", fontsize=8)

@@ -131,6 +131,12 @@ def test_the_overview_figure_of_the_committed_results_fits_its_canvas(tmp_path, 
     assert [t.get_text() for t in arrivals.get_yticklabels()] == ["TD3", "ALH-a"]  # the non-bias agents given
 
 
+def test_the_overview_titles_count_each_variants_seeds_when_a_sweep_is_part_way():
+    """The seeds are said once per side when its variants have as many, else per variant (a sweep part way)."""
+    seeds = {"ours": {"td3-plain": 9, "td3-alh-g": 8, "td3-alh-a": 8}, "authors'": {"td3-plain": 10, "td3-alh-a": 10}}
+    assert overview.seed_counts(seeds) == "ours: TD3 9, ALH-g 8, ALH-a 8\nauthors' 10 seeds"
+
+
 def test_the_action_figure_fits_its_canvas_with_the_legend_outside_the_panels(tmp_path, figures):
     from tests.test_case_study import ORIGIN
 
