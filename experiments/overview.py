@@ -16,6 +16,7 @@ import argparse
 from pathlib import Path
 
 from experiments.authors_runs import case_study_runs, mujoco_runs
+from experiments.authors_tables import TABLE1_LABELS
 from experiments.case_study_runs import LABELS, arrivals_by, load_results
 from experiments.common import ROOT
 from experiments.figures import Style, plt, save_png
@@ -74,14 +75,13 @@ def case_study(folders: list[Path]) -> dict:
 
 
 def seed_counts(seeds: dict) -> str:
-    """'ours 5 seeds, authors' 10', or each variant's count where a side's variants differ."""
+    """One line per side: "ours 5 seeds", or each variant's count where that side's variants differ."""
     parts = []
     for who, counts in seeds.items():
         if len(set(counts.values())) == 1:
             parts.append(f"{who} {next(iter(counts.values()))} seeds")
         else:
-            names = {"td3-plain": "TD3", **VARIANTS}
-            parts.append(f"{who}: " + ", ".join(f"{names[v]} {n}" for v, n in counts.items()))
+            parts.append(f"{who}: " + ", ".join(f"{TABLE1_LABELS[v]} {n}" for v, n in counts.items()))
     return "\n".join(parts)
 
 
