@@ -15,6 +15,7 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from cleanrl_alh.run_plumbing import ConfigError
+from experiments.common import load_script
 from tests.conftest import ROOT, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -179,9 +180,11 @@ def test_wrapper_carries_h_over_to_the_next_episode_only_when_asked():
         np.testing.assert_array_equal(obs[1:], np.full(64, 0.5, np.float32) if reset_hypothesis else carried)
 
 
-def test_authors_rollout_collects_alh_g_data_with_the_h_of_the_last_evaluation(script, tmp_path):
-    if not hasattr(script.Args, "exploration_noise"):
-        pytest.skip("SAC samples its actions from the policy: test_sac_alh.py checks the h it collects with")
+# SAC samples its actions from the policy, so its collected actions do not pin h down: test_sac_alh.py checks
+# the h that SAC collects with.
+@pytest.mark.parametrize("name", ["td3_alh", "ddpg_alh"])
+def test_authors_rollout_collects_alh_g_data_with_the_h_of_the_last_evaluation(name, tmp_path):
+    script = load_script(name)
     # The actor never trains (policy_frequency beyond the run) and there is no exploration noise, so every
     # collected action after the evaluation at step 200 is actor(s, h') with h' the one that evaluation left.
     args = tiny_args(script, tmp_path, total_timesteps=260, eval_frequency=200, checkpoint_frequency=260,
