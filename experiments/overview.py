@@ -87,7 +87,7 @@ def seed_counts(seeds: dict) -> str:
 
 def draw(folders: list[Path], out: Path) -> None:
     authors = mujoco_runs()
-    fig, axes = plt.subplots(1, 3, figsize=(OVERVIEW.width, 3.6), layout="constrained",
+    fig, axes = plt.subplots(1, 3, figsize=(OVERVIEW.width, 4.0), layout="constrained",
                              gridspec_kw={"width_ratios": [1, 1, 1.35]})
     for ax, (task, (folder, authors_task, steps)) in zip(axes, TASKS.items(), strict=False):
         seeds = {}  # {side: {variant: seeds}}, for the title: a sweep can be part way to its seeds
@@ -115,8 +115,8 @@ def draw(folders: list[Path], out: Path) -> None:
     ours, theirs = arrival_rates(case_study(folders)), arrival_rates(case_study_runs())
     agents = [a for a in LABELS if a in ours and not a.startswith("sac")] + \
              [a for a in ours if a not in LABELS and not a.startswith("sac")]
-    for y, agent in enumerate(agents):
-        for offset, rates, fill in ((0.15, ours, True), (-0.15, theirs, False)):
+    for y, agent in enumerate(agents):  # ours and theirs 0.44 of a row apart, so that their two labels never meet
+        for offset, rates, fill in ((0.22, ours, True), (-0.22, theirs, False)):
             if agent not in rates:
                 continue
             rate, low, high, k, n = rates[agent]

@@ -131,6 +131,14 @@ def test_the_overview_figure_of_the_committed_results_fits_its_canvas(tmp_path, 
     assert [t.get_text() for t in arrivals.get_yticklabels()] == ["TD3", "ALH-a"]  # the non-bias agents given
 
 
+def test_the_readme_figure_drawn_from_the_committed_results_is_readable(tmp_path, figures):
+    """The figure the README shows, from the committed results as they are: its arrival labels stay apart where
+    ours and the authors' rates of an agent end near each other."""
+    overview.main(["--out", str(tmp_path / "overview.png")])
+    (fig, dpi), = figures.values()
+    assert_readable("overview.png", fig, dpi)
+
+
 def test_the_overview_titles_count_each_variants_seeds_when_a_sweep_is_part_way():
     """The seeds are said once per side when its variants have as many, else per variant (a sweep part way)."""
     seeds = {"ours": {"td3-plain": 9, "td3-alh-g": 8, "td3-alh-a": 8}, "authors'": {"td3-plain": 10, "td3-alh-a": 10}}
