@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
 from cleanrl_alh.run_plumbing import (
     ONLINE_RULES,
+    ConfigError,
     ReplayBuffer,
     Run,
     bias_scheme_kwargs,
@@ -132,6 +133,10 @@ class Args:
     """denoising noise std, as a fraction of each dimension's range within the set"""
     hypothesis_distance: Literal["mse", "l2"] = "mse"
     """D(o, h): 'mse' (the authors' code) or 'l2' (the paper's Eq. 4)"""
+    stand_in_hypothesis: Literal["none", "zero", "constant"] = "none"
+    """a control for plain TD3 (--no-hypothesis only): the actor and critics get d_H more inputs, as ALH's, fed 'zero'
+    (h = 0: plain TD3's functions, only the initial weights' scale differs) or 'constant' (one random unit vector,
+    drawn from --seed, the same at every call: a hypothesis that never changes)"""
     bias_scheme: bool = False
     """MultiNormEnv bias scheme: training episodes start in U(200, 260), warm-up actions are zero, no
     exploration noise; evaluation still starts from U(0, 600)"""
@@ -177,6 +182,8 @@ NUMERIC_RULES = {
 
 def check_args(args: Args) -> None:
     check_online_args(args, NUMERIC_RULES)
+    if args.hypothesis and args.stand_in_hypothesis != "none":
+        raise ConfigError("--stand-in-hypothesis is a control for plain TD3: add --no-hypothesis, or drop it.")
 
 
 def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
@@ -204,13 +211,15 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
 class QNetwork(nn.Module):
     """One critic. Training holds both critics in a TwinQNetwork; model files store each critic in this layout."""
 
-    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256, stand_in=None):
         super().__init__()
         self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc3 = nn.Linear(hidden_dim, 1)
+        self.register_buffer("stand_in", stand_in)  # --stand-in-hypothesis: the h read when none is given
 
     def forward(self, x, a, h=None):
+        h = self.stand_in.expand(len(x), -1) if h is None and self.stand_in is not None else h
         x = torch.cat([x, a] if h is None else [x, h, a], 1)
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
@@ -225,16 +234,21 @@ class TwinQNetwork(nn.Module):
 
     LAYERS = ("fc1", "fc2", "fc3")
 
-    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256, stand_in=None):
         super().__init__()
         critics = [QNetwork(obs_dim, action_dim, hypothesis_dim, hidden_dim) for _ in range(2)]  # Q1, then Q2
         for layer in self.LAYERS:
             for kind in ("weight", "bias"):
                 stacked = torch.stack([getattr(getattr(q, layer), kind).detach() for q in critics])
                 self.register_parameter(f"{layer}_{kind}", nn.Parameter(stacked))
+        self.register_buffer("stand_in", stand_in)  # --stand-in-hypothesis: the h read when none is given
+
+    def inputs(self, x, a, h):
+        h = self.stand_in.expand(len(x), -1) if h is None and self.stand_in is not None else h
+        return torch.cat([x, a] if h is None else [x, h, a], 1)
 
     def forward(self, x, a, h=None):
-        x = torch.cat([x, a] if h is None else [x, h, a], 1)
+        x = self.inputs(x, a, h)
         x = x.expand(2, *x.shape)  # both critics read the same input
         x = F.relu(torch.baddbmm(self.fc1_bias.unsqueeze(1), x, self.fc1_weight.transpose(1, 2)))
         x = F.relu(torch.baddbmm(self.fc2_bias.unsqueeze(1), x, self.fc2_weight.transpose(1, 2)))
@@ -242,7 +256,7 @@ class TwinQNetwork(nn.Module):
 
     def critic(self, i, x, a, h=None):
         """Q_i+1 alone (i = 0: Q1, i = 1: Q2), the QNetwork of that critic's weights."""
-        x = torch.cat([x, a] if h is None else [x, h, a], 1)
+        x = self.inputs(x, a, h)
         x = F.relu(F.linear(x, self.fc1_weight[i], self.fc1_bias[i]))
         x = F.relu(F.linear(x, self.fc2_weight[i], self.fc2_bias[i]))
         return F.linear(x, self.fc3_weight[i], self.fc3_bias[i])
@@ -255,8 +269,9 @@ class TwinQNetwork(nn.Module):
 
     def critic_state_dicts(self):
         """(Q1's, Q2's) state dicts in QNetwork's layout."""
-        return tuple({f"{layer}.{kind}": getattr(self, f"{layer}_{kind}")[i].detach().clone()
-                      for layer in self.LAYERS for kind in ("weight", "bias")} for i in (0, 1))
+        stand_in = {} if self.stand_in is None else {"stand_in": self.stand_in.clone()}
+        return tuple({**{f"{layer}.{kind}": getattr(self, f"{layer}_{kind}")[i].detach().clone()
+                         for layer in self.LAYERS for kind in ("weight", "bias")}, **stand_in} for i in (0, 1))
 
     def load_critic_state_dicts(self, qf1_state, qf2_state):
         with torch.no_grad():
@@ -267,7 +282,7 @@ class TwinQNetwork(nn.Module):
 
 
 class Actor(nn.Module):
-    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256):
+    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256, stand_in=None):
         super().__init__()
         self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
@@ -277,8 +292,10 @@ class Actor(nn.Module):
                                                           dtype=torch.float32))
         self.register_buffer("action_bias", torch.tensor((action_space.high + action_space.low) / 2.0,
                                                          dtype=torch.float32))
+        self.register_buffer("stand_in", stand_in)  # --stand-in-hypothesis: the h read when none is given
 
     def forward(self, x, h=None):
+        h = self.stand_in.expand(len(x), -1) if h is None and self.stand_in is not None else h
         x = x if h is None else torch.cat([x, h], 1)
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
@@ -297,10 +314,22 @@ def twin_q_min(qf1, qf2, h, device, scaling=None):
     return value_reader(lambda s, a, hs: torch.min(qf1(s, a, hs), qf2(s, a, hs)), h, device, scaling)
 
 
+def stand_in_hypothesis(args):
+    """--stand-in-hypothesis: None, h = 0, or one unit vector from its own generator (the global random streams, and
+    so every initial weight, are those of --stand-in-hypothesis zero)."""
+    if args.stand_in_hypothesis == "none":
+        return None
+    if args.stand_in_hypothesis == "zero":
+        return torch.zeros(1, args.hypothesis_dim)
+    h = torch.randn(1, args.hypothesis_dim, generator=torch.Generator().manual_seed(args.seed))
+    return h / torch.linalg.vector_norm(h)
+
+
 def build_agent(args, obs_dim, action_space, device):
-    h_dim = args.hypothesis_dim if args.hypothesis else 0
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)
-    qf = TwinQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
+    stand_in = stand_in_hypothesis(args)
+    h_dim = args.hypothesis_dim if args.hypothesis or stand_in is not None else 0
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim, stand_in).to(device)
+    qf = TwinQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim, stand_in).to(device)
     return actor, qf
 
 

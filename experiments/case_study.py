@@ -6,13 +6,16 @@ td3_alh.py with --scale-bounded-obs (s mapped onto [-1, 1]), sac-raw, sac-alh-g-
 sac_alh.py with --no-scale-bounded-obs (raw s); alh-g-scaled-m-raw, alh-a-scaled-m-raw and alh-a-m-scaled are
 alh-g-scaled, alh-a-scaled and alh-a with the hypothesis model on the other states than the networks
 (--hypothesis-input-scale); alh-g-no-localization-no-adaptation[-scaled] and alh-a-no-adaptation[-scaled] are
-controls with those ablation flags. The agent's name is in its run folder and done.json, its flags in its argv.
+controls with those ablation flags; td3-zero-h and td3-constant-h (and their -scaled) are plain TD3 given ALH's
+input width (--stand-in-hypothesis zero or constant). The agent's name is in its run folder and done.json, its
+flags in its argv.
 
     python experiments/case_study.py                  # the default budget: 5 seeds, 50k steps
     python experiments/case_study.py --seeds 10 --total-timesteps 100000 --results DIR
     python experiments/case_study.py --paper          # the paper's budget: 2M steps, 10 seeds
     python experiments/case_study.py --agents sac sac-alh-g sac-alh-a --schemes non-bias --seeds 10 --results DIR
     python experiments/case_study.py --agents td3-scaled alh-g-scaled alh-a-scaled --seeds 30 --results DIR
+    python experiments/case_study.py --agents td3-scaled --first-seed 31 --seeds 60 --results DIR  # seeds 31-90
     python experiments/plot_case_study.py             # figures and tables from the results
 
 The authors' case-study configuration (docs/design.md#case-study-configuration, their run_experiments_toy.sh
@@ -23,7 +26,8 @@ bootstrapping through truncation instead, for comparison. One torch thread per p
 layout for these small networks on a CPU). Runs go seed by seed (every agent and scheme of seed 1,
 then of seed 2, ...), so an interrupted grid has balanced seeds. Each run keeps, in its folder
 under --results: eval.csv, eval_states.npz (the states of every evaluation episode, in raw s),
-value_curve.npz (the critic's value curve at the end of training), value_curves.npz (at every evaluation)
+value_curve.npz (the critic's value curve at the end of training), value_curves.npz (at every evaluation),
+for an agent with hypotheses hypothesis_measures.json (what its hypothesis carries, experiments/case_study_measures.py)
 and done.json (its command and wall time; for a run that stopped on a non-finite loss, where). A repeated
 command skips finished runs and resumes unfinished ones from their last checkpoint.
 """
@@ -41,6 +45,7 @@ import torch
 
 from cleanrl_alh.run_plumbing import STOPPED, obs_scaling
 from envs import VALUE_GRID, value_curve
+from experiments.case_study_measures import record_measures
 from experiments.common import ROOT, is_done, load_script, run_all, run_dir_inside
 from experiments.runs import EVAL
 
@@ -56,6 +61,9 @@ BASE_AGENTS = {"td3": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"],
                # evaluated with h_0 fixed
                "alh-g-no-localization-no-adaptation": ["--no-localization", "--no-adaptation"],
                "alh-a-no-adaptation": ["--adaptive", "--no-adaptation"],
+               # plain TD3 given ALH's input width: the d_H extra inputs get h = 0, or one fixed random unit vector
+               "td3-zero-h": ["--no-hypothesis", "--stand-in-hypothesis", "zero"],
+               "td3-constant-h": ["--no-hypothesis", "--stand-in-hypothesis", "constant"],
                "sac": ["--no-hypothesis"], "sac-alh-g": [], "sac-alh-a": ["--adaptive"]}
 # The input scale each agent's script does not default to, as an agent of its own whose folder, done.json and
 # argv say so: td3_alh.py feeds raw states by default (the authors'), sac_alh.py scaled ones (docs/design.md).
@@ -129,17 +137,27 @@ def record_value_curve(folder: Path) -> None:
     saved = torch.load(model_file, map_location="cpu", weights_only=True)
     script = load_script(saved["script"])
     critic = getattr(script, CRITICS[saved["script"]])
-    h_dim = saved["args"]["hypothesis_dim"] if saved["args"]["hypothesis"] else 0
+    stand_in = saved["qf1"].get("stand_in")  # td3_alh.py --stand-in-hypothesis: h read by the critics themselves
+    h_dim = saved["args"]["hypothesis_dim"] if saved["args"]["hypothesis"] or stand_in is not None else 0
     width = saved["args"].get("hidden_dim", 256)  # files from before --hidden-dim were 256 wide
-    qf1, qf2 = critic(1, 1, h_dim, width), critic(1, 1, h_dim, width)
+    extra = {} if stand_in is None else {"stand_in": stand_in}
+    qf1, qf2 = critic(1, 1, h_dim, width, **extra), critic(1, 1, h_dim, width, **extra)
     qf1.load_state_dict(saved["qf1"])
     qf2.load_state_dict(saved["qf2"])
-    h = saved["last_eval_h"] if h_dim else None
+    h = saved["last_eval_h"] if saved["args"]["hypothesis"] else None
     # a run with --scale-bounded-obs trained its critics on scaled states: they read the raw grid scaled
     scaling = obs_scaling(gym.make(saved["args"]["env_id"]).observation_space,
                           saved["args"].get("scale_bounded_obs", False))
     raw, normalised = value_curve(script.twin_q_min(qf1, qf2, h, "cpu", scaling), VALUE_GRID)
     np.savez(folder / "value_curve.npz", grid=VALUE_GRID, raw=raw, normalised=normalised)
+
+
+def record_run(folder: Path) -> None:
+    """After a run: its value curve (record_value_curve) and, for a run with a hypothesis model, what its
+    hypothesis carries (case_study_measures.record_measures)."""
+    record_value_curve(folder)
+    if not (folder / STOPPED).is_file():
+        record_measures(folder)
 
 
 def reuse_finished(todo, sources: list[Path]) -> int:
@@ -177,7 +195,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--paper", action="store_true",
                         help="the paper's budget: 2M steps, 10 seeds, 25k warm-up, evaluation every 5000 steps")
-    parser.add_argument("--seeds", type=int, default=5, help="number of seeds (1, 2, ...)")
+    parser.add_argument("--seeds", type=int, default=5, help="number of seeds (1, 2, ... unless --first-seed)")
+    parser.add_argument("--first-seed", type=int, default=1, help="the first seed: fresh seeds for a planned test")
     parser.add_argument("--total-timesteps", type=int, default=50_000)
     parser.add_argument("--learning-starts", type=int, default=25_000)
     parser.add_argument("--eval-frequency", type=int, default=5000)
@@ -195,18 +214,19 @@ def main(argv=None):
     opts = parser.parse_args(argv)
     if opts.paper:
         opts.seeds, opts.total_timesteps, opts.learning_starts, opts.eval_frequency = 10, 2_000_000, 25_000, 5000
-    for name in ("seeds", "total_timesteps", "eval_frequency", "jobs", "checkpoint_frequency"):
+    for name in ("seeds", "first_seed", "total_timesteps", "eval_frequency", "jobs", "checkpoint_frequency"):
         if getattr(opts, name) <= 0:
             parser.error(f"--{name.replace('_', '-')} must be positive")
     if opts.learning_starts < 512:
         parser.error("--learning-starts must be at least the batch size, 512")
     torch.set_num_threads(1)
-    todo = jobs(opts.agents, opts.schemes, range(1, opts.seeds + 1), opts.total_timesteps, opts.learning_starts,
+    seeds = range(opts.first_seed, opts.first_seed + opts.seeds)
+    todo = jobs(opts.agents, opts.schemes, seeds, opts.total_timesteps, opts.learning_starts,
                 opts.eval_frequency, opts.results, opts.cleanrl_width, opts.checkpoint_frequency)
     if opts.reuse_from:
         print(f"{reuse_finished(todo, opts.reuse_from)} finished runs copied from "
               + ", ".join(map(str, opts.reuse_from)), flush=True)
-    failed = run_all(todo, opts.jobs, finish=record_value_curve)
+    failed = run_all(todo, opts.jobs, finish=record_run)
     if failed:
         raise SystemExit(f"case_study.py: error: {len(failed)} runs failed: " + ", ".join(f.name for f in failed))
     print(f"results in {opts.results}; plot them with: python experiments/plot_case_study.py --results {opts.results}")

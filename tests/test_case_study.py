@@ -53,7 +53,7 @@ def test_value_curve_uses_the_given_hypothesis_and_min_max_normalises(td3):
 def test_tiny_case_study_records_and_plots_every_file(tmp_path):
     results = tmp_path / "results"
     argv = ["--seeds", "1", "--total-timesteps", "600", "--learning-starts", "512", "--eval-frequency", "300",
-            "--agents", "td3", "alh-a", "--results", str(results), "--jobs", "2"]
+            "--agents", "td3", "alh-a", "--results", str(results), "--jobs", "2", "--checkpoint-frequency", "600"]
     case_study.main(argv)
     folders = sorted(p.name for p in results.iterdir() if p.is_dir())  # not the runs' .lock files
     assert folders == ["alh-a__bias__seed1", "alh-a__non-bias__seed1", "td3__bias__seed1", "td3__non-bias__seed1"]
@@ -70,6 +70,12 @@ def test_tiny_case_study_records_and_plots_every_file(tmp_path):
         assert sorted({k.split("_")[0] for k in states}) == ["step300", "step600"]
         assert len(states) == 20  # 10 episodes at each of 2 evaluations
         assert json.loads((folder / "done.json").read_text())["seed"] == 1
+        # what the hypothesis carries, for the agent that has one, from its last checkpoint's replay buffer
+        assert (folder / "hypothesis_measures.json").is_file() == name.startswith("alh")
+        if name.startswith("alh"):
+            measures = json.loads((folder / "hypothesis_measures.json").read_text())
+            assert measures["replay_step"] == measures["model_step"] == 600
+            assert 0 <= measures["saturated_share"] <= 1 and 0 < measures["embedding_mean_norm"] <= 1 + 1e-9
     # a repeated command runs nothing again
     stamp = (results / folders[0] / "done.json").stat().st_mtime_ns
     case_study.main(argv)
