@@ -29,7 +29,7 @@ from cleanrl_alh.run_plumbing import (
     hypothesis_input,
     mini_batch_size,
     non_negative,
-    obs_scaling,
+    obs_map,
     positive,
     run_command_line,
     snapshot_envs,
@@ -90,10 +90,17 @@ class Args:
     (replay buffer, actor, critic and, unless --hypothesis-input-scale says otherwise, the hypothesis
     model); dimensions without them, all of MuJoCo's, pass unchanged. Saved evaluation states and value curves
     stay in raw states. Off: the raw states of the authors (on MultiNormEnv, s in [0, 600])"""
+    normalize_obs: bool = False
+    """standardise each observation dimension by the mean and std of the random warm-up's states, fixed when
+    training starts (the replay buffer's states are standardised then, every later one as it arrives): the
+    replay buffer, the actor and critic and, unless --hypothesis-input-scale says otherwise, the hypothesis
+    model see them; with --scale-bounded-obs, of the scaled states. Checkpoints and model files hold the
+    statistics, and the run folder records them (obs_normalization.json)"""
     hypothesis_input_scale: Literal["same", "raw", "scaled"] = "same"
     """the states the hypothesis model reads (its weak-model updates, localized hypotheses and the adaptive h'):
-    'same' as the actor and critic (--scale-bounded-obs or not), or 'raw' or 'scaled' whatever they get
-    (dimensions without both bounds finite, all of MuJoCo's, are the same either way)"""
+    'same' as the actor and critic (raw, scaled or standardised), 'raw' the env's, or 'scaled' the
+    --scale-bounded-obs map of the env's, whatever the networks get (without --normalize-obs, dimensions without
+    both bounds finite, all of MuJoCo's, are the same either way)"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -179,7 +186,7 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
         if capture_video and idx == 0:
             kwargs["render_mode"] = "rgb_array"
         env = gym.make(env_id, **kwargs)
-        if scaling is not None:  # --scale-bounded-obs: the buffer and the networks see scaled states
+        if scaling is not None:  # --scale-bounded-obs, --normalize-obs: the buffer and the networks see these
             env = scaling.wrap(env)
         if capture_video and idx == 0:
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
@@ -251,8 +258,9 @@ def main(args: Args):
     env_kwargs = bias_scheme_kwargs(args)
     obs_space, action_space = check_env_spaces(args.env_id, env_kwargs, "DDPG")
     run = Run(args, "ddpg_alh", name=f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}")
-    obs_dim, scaling = obs_space.shape[0], obs_scaling(obs_space, args.scale_bounded_obs)
-    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale)
+    obs_dim, scaling = obs_space.shape[0], obs_map(obs_space, args.scale_bounded_obs, args.normalize_obs)
+    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale,
+                                 scaling)
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -305,7 +313,7 @@ def main(args: Args):
         for net, key in [(actor, "actor"), (qf1, "qf1"), (target_actor, "target_actor"), (qf1_target, "qf1_target"),
                          (q_optimizer, "q_optimizer"), (actor_optimizer, "actor_optimizer")]:
             net.load_state_dict(saved[key])
-        envs, obs = run.resume_training(envs, rb, model, device)
+        envs, obs = run.resume_training(envs, rb, model, device, scaling, hyp_input)
     else:
         # TRY NOT TO MODIFY: start the game
         obs, _ = envs.reset(seed=args.seed)
@@ -317,10 +325,14 @@ def main(args: Args):
                  "last_eval_h": run.last_eval_h}
         if model is not None:
             state["hypothesis_model"] = model.state_dict()
+        if args.normalize_obs:
+            state["obs_normalization"] = scaling.state_dict()
         return state
 
     losses, hyp_losses = {}, {}
     for global_step in run.steps():
+        if args.normalize_obs and global_step == args.learning_starts:  # fixed from here on: the warm-up's statistics
+            obs = run.fit_obs_normalization(scaling, rb, obs)
         # ALGO LOGIC: put action logic here
         if global_step < args.learning_starts:
             if args.bias_scheme:

@@ -2,8 +2,8 @@
 so that each script holds its algorithm and little else:
 
 * flag checks that end in one sentence (``ConfigError``), the rules the scripts' flags share, environment ids;
-* the scaling of bounded observations (--scale-bounded-obs) and the hypothesis model's own input
-  (--hypothesis-input-scale);
+* the input maps (--scale-bounded-obs, --normalize-obs, --hypothesis-input-scale: cleanrl_alh/obs_maps.py),
+  and fixing --normalize-obs's statistics when training starts;
 * the replay buffer and the evaluation episodes of the online scripts;
 * ``Run``: a run's folder (fresh, or the one of the checkpoint it resumes), its TensorBoard writer and progress bar,
   and what it writes along the way (eval.csv, eval_states.npz, value_curves.npz, checkpoint.pt, the model file),
@@ -38,6 +38,14 @@ from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
+from cleanrl_alh.obs_maps import (  # noqa: F401  (the scripts import the input maps from here)
+    BoundedObsScaling,
+    HypothesisInput,
+    ObsNormalization,
+    hypothesis_input,
+    obs_map,
+    obs_scaling,
+)
 
 
 class ConfigError(ValueError):
@@ -310,77 +318,6 @@ def bias_scheme_eval_options(args) -> dict | None:
     return {"init_range": (0.0, 600.0)} if args.bias_scheme else None
 
 
-class BoundedObsScaling:
-    """x -> (x - centre) / half_range on the observation dimensions whose Box has both bounds finite,
-    mapping them onto [-1, 1]; the other dimensions pass unchanged ((x - 0) / 1 == x exactly), in float32.
-    ``wrap(env)`` puts it around an env as gymnasium's ``TransformObservation``; ``raw(y)`` maps back.
-
-    Written here rather than with gymnasium's ``RescaleObservation`` (g x + b): (x - c) / h is exact at
-    the bounds, where g x + b is off by a rounding for most values (and at 600 lands on 1 only by luck),
-    and it gives bit for bit the inputs that sac_alh.py's networks computed when they scaled themselves.
-
-    Example:
-        >>> scaling = BoundedObsScaling(gym.spaces.Box(np.array([0.0, -np.inf]), np.array([600.0, np.inf])))
-        >>> scaling(np.array([0.0, 5.0])).tolist(), scaling(np.array([450.0, -2.5])).tolist()
-        ([-1.0, 5.0], [0.5, -2.5])
-    """
-
-    def __init__(self, space: gym.spaces.Box):
-        low, high = space.low.astype(np.float64), space.high.astype(np.float64)
-        self.bounded = np.isfinite(low) & np.isfinite(high)
-        finite_low, finite_high = np.where(self.bounded, low, -1.0), np.where(self.bounded, high, 1.0)
-        self.centre = ((finite_high + finite_low) / 2).astype(np.float32)  # 0 where unbounded
-        self.half_range = ((finite_high - finite_low) / 2).astype(np.float32)  # 1 where unbounded
-        self.space = gym.spaces.Box(np.where(self.bounded, -1.0, low).astype(np.float32),
-                                    np.where(self.bounded, 1.0, high).astype(np.float32), dtype=np.float32)
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        return (np.asarray(x, dtype=np.float32) - self.centre) / self.half_range
-
-    def raw(self, y: np.ndarray) -> np.ndarray:
-        """The raw observation of a scaled one (equal up to a float32 rounding: 3e-5 on [0, 600])."""
-        return np.asarray(y, dtype=np.float32) * self.half_range + self.centre
-
-    def wrap(self, env: gym.Env) -> gym.Env:
-        return gym.wrappers.TransformObservation(env, self, self.space)
-
-
-def obs_scaling(space: gym.spaces.Box, enabled: bool) -> BoundedObsScaling | None:
-    """The scaling of ``--scale-bounded-obs``, or None where it is off or would change nothing (no
-    dimension with both bounds finite, as on MuJoCo): then the env and every number stay exactly raw."""
-    if not enabled or not (np.isfinite(space.low) & np.isfinite(space.high)).any():
-        return None
-    return BoundedObsScaling(space)
-
-
-class HypothesisInput:
-    """The map from the states the actor and critics see to the states the hypothesis model reads, where the two
-    differ (--hypothesis-input-scale): ``to_raw``: the networks see ``scaling``'s scaled states and M the raw ones
-    (``scaling.raw``, equal to the env's raw state up to a float32 rounding); else the networks see raw states
-    and M ``scaling``'s scaled ones (exactly those of --scale-bounded-obs). Takes numpy arrays (the adaptive
-    wrapper's tuples) and torch tensors (replay batches, on their own device), in float32."""
-
-    def __init__(self, scaling: BoundedObsScaling, to_raw: bool):
-        self.scaling, self.to_raw = scaling, to_raw
-
-    def __call__(self, s):
-        if not isinstance(s, torch.Tensor):
-            return self.scaling.raw(s) if self.to_raw else self.scaling(s)
-        centre, half_range = (torch.as_tensor(x, device=s.device)
-                              for x in (self.scaling.centre, self.scaling.half_range))
-        return s * half_range + centre if self.to_raw else (s - centre) / half_range
-
-
-def hypothesis_input(space: gym.spaces.Box, scale_bounded_obs: bool, choice: str) -> HypothesisInput | None:
-    """The map of --hypothesis-input-scale ``choice`` ("same", "raw" or "scaled") for networks that see
-    ``space``'s states scaled or not (``scale_bounded_obs``), or None where M reads what the networks see (the
-    default, and every choice on a space without a dimension with both bounds finite, as MuJoCo's)."""
-    scaling = obs_scaling(space, True)
-    if choice == "same" or scaling is None or (choice == "scaled") == scale_bounded_obs:
-        return None
-    return HypothesisInput(scaling, to_raw=scale_bounded_obs)
-
-
 def save_atomically(obj, path: str) -> None:
     """Write to a temporary file in the same folder, then rename: a crash never leaves half a file.
     ``obj`` is bytes (written as they are) or anything ``torch.save`` takes. The file gets an ordinary
@@ -607,9 +544,12 @@ class _SnapshotUnpickler(pickle.Unpickler):
         return super().find_class("cleanrl_alh.run_plumbing" if module == "cleanrl_alh.run_files" else module, name)
 
 
-def restore_envs(snapshot: dict, model=None):
+def restore_envs(snapshot: dict, model=None, scaling: BoundedObsScaling | None = None,
+                 hyp_input: HypothesisInput | None = None):
     """The vector env of ``snapshot_envs``; ``model`` goes back into every hypothesis wrapper
-    (a pickled HypothesisObservationWrapper drops its model)."""
+    (a pickled HypothesisObservationWrapper drops its model), and with --normalize-obs the run's own
+    ObsNormalization (``scaling``) and hypothesis input map into the wrappers that hold pickled copies of them, so
+    that statistics fitted after the snapshot reach the envs."""
     import mujoco
 
     vector_env = _SnapshotUnpickler(io.BytesIO(snapshot["pickled"])).load()
@@ -620,6 +560,10 @@ def restore_envs(snapshot: dict, model=None):
             sim.np_random.bit_generator.state = saved[1]
         if model is not None:
             env.set_wrapper_attr("model", model)
+        if isinstance(scaling, ObsNormalization):
+            env.set_wrapper_attr("func", scaling)  # the TransformObservation of ObsNormalization.wrap
+            if model is not None:
+                env.set_wrapper_attr("hypothesis_input", hyp_input)
     return vector_env
 
 
@@ -860,16 +804,43 @@ class Run:
                          "eval_states": self.eval_states, "value_curves": self.value_curves,
                          "rng": rng_state(device)}, os.path.join(self.dir, "checkpoint.pt"))
 
-    def resume_training(self, envs, replay_buffer: ReplayBuffer, model: HypothesisModel | None, device):
-        """Put the checkpoint's replay buffer, hypothesis model (with its optimisers), envs and random generators
-        back; returns (envs, obs) to go on with. The networks and their optimisers are the script's to load."""
+    def resume_training(self, envs, replay_buffer: ReplayBuffer, model: HypothesisModel | None, device,
+                        scaling: BoundedObsScaling | None = None, hyp_input: HypothesisInput | None = None):
+        """Put the checkpoint's replay buffer, hypothesis model (with its optimisers), --normalize-obs statistics
+        (into ``scaling``), envs and random generators back; returns (envs, obs) to go on with. The networks and
+        their optimisers are the script's to load."""
         saved = self.checkpoint
         replay_buffer.load_state_dict(saved["replay_buffer"])
         load_hypothesis_checkpoint(model, saved)
+        if isinstance(scaling, ObsNormalization):
+            scaling.load_state_dict(saved["obs_normalization"])
         envs.close()
-        envs = restore_envs(saved["envs"], model)
+        envs = restore_envs(saved["envs"], model, scaling, hyp_input)
         set_rng_state(saved["rng"], device)
         return envs, saved["obs"]
+
+    def fit_obs_normalization(self, normalization: ObsNormalization, replay_buffer: ReplayBuffer,
+                              obs: np.ndarray) -> np.ndarray:
+        """--normalize-obs when training starts: fix the statistics to those of the buffer's states (the warm-up's),
+        standardise the states already stored (obs and next_obs) in place, record the statistics in
+        obs_normalization.json and say so (and which dimensions did not vary); returns the current observations
+        standardised (their first |s| columns: an ALH observation's h' stays as it is)."""
+        rows, columns = replay_buffer.rows[: replay_buffer.size], replay_buffer.columns
+        flat = normalization.fit(rows[:, columns["obs"]].cpu().numpy())
+        for name in ("obs", "next_obs"):
+            rows[:, columns[name]] = normalization.standardise(rows[:, columns[name]])
+        obs = obs.copy()
+        dim = len(normalization.centre)
+        obs[:, :dim] = BoundedObsScaling.__call__(normalization, obs[:, :dim])
+        path = os.path.join(self.dir, "obs_normalization.json")
+        record = {"step": replay_buffer.size, "mean": normalization.centre.tolist(),
+                  "std": normalization.half_range.tolist(), "constant_dims": flat}
+        save_atomically(json.dumps(record, indent=1).encode(), path)
+        line = f"--normalize-obs: the mean and std of {replay_buffer.size} warm-up states are fixed ({path})"
+        if flat:
+            line += f"; dimensions {flat} did not vary (std < {normalization.MIN_STD}): centred, not scaled"
+        (self.progress.write if self.progress is not None else print)(line)
+        return obs
 
     def finish(self, networks: dict) -> None:
         """With --save-model, the model file of ``networks``; then the writer is closed."""
@@ -918,10 +889,10 @@ def evaluate_model_file(args, args_class, script: str, learner: str, build_actor
         model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=saved.hypothesis_dim,
                                 hidden_dim=saved.hypothesis_hidden_dim).to(device)
     load_weights(path, script, ckpt, {"actor": actor, "hypothesis_model": model})
-    returns = evaluate(actor, model, saved, device, args.seed + 200_000,
-                       scaling=obs_scaling(obs_space, saved.scale_bounded_obs),
+    scaling = obs_map(obs_space, saved.scale_bounded_obs, saved.normalize_obs, ckpt.get("obs_normalization"))
+    returns = evaluate(actor, model, saved, device, args.seed + 200_000, scaling=scaling,
                        hypothesis_input=hypothesis_input(obs_space, saved.scale_bounded_obs,
-                                                         saved.hypothesis_input_scale))[0]
+                                                         saved.hypothesis_input_scale, scaling))[0]
     print(f"{path}: {saved.env_id}, {len(returns)} episodes, {evaluation_mode(model, saved.adaptation)}: "
           f"mean return {np.mean(returns):.2f} +- {np.std(returns):.2f}")
     return returns

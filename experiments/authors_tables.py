@@ -13,7 +13,9 @@ PAPER_TASKS = ["HalfCheetah-v3", "Hopper-v3", "Walker2d-v3", "Ant-v3", "Humanoid
 PAPER_TABLE1 = ["td3-alh-a", "td3-alh-g", "td3-plain", "mbpo", "ddpg-plain", "ppo"]  # the paper's column order
 ALH_PAIRS = [(agent, mode) for agent in ("td3", "ddpg") for mode in ("alh-g", "alh-a")]
 TABLE1_LABELS = {"td3-alh-a": "ALH-a", "td3-alh-g": "ALH-g", "td3-plain": "TD3", "mbpo": "MBPO", "ddpg-plain": "DDPG",
-                 "ppo": "PPO", "ddpg-alh-a": "DDPG ALH-a", "ddpg-alh-g": "DDPG ALH-g"}
+                 "ppo": "PPO", "ddpg-alh-a": "DDPG ALH-a", "ddpg-alh-g": "DDPG ALH-g", "td3-plain-norm": "TD3 norm",
+                 "td3-alh-a-norm-m-raw": "ALH-a norm, M raw", "td3-alh-a-norm": "ALH-a norm",
+                 "td3-plain-constant-h": "TD3 constant h"}
 # The paper's Table 4 as printed: (aggregate, setting) -> (ALH+BC, ALH) percent; its Max row is not what the
 # authors' files give (see the README), so the authors' report prints it beside the computed one.
 PAPER_TABLE4 = {("Max", "no-detach"): (36.92, 2.56), ("Max", "no-localization"): (99.43, 114.78),

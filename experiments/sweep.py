@@ -16,6 +16,9 @@ Online presets (every value can be overridden by its flag):
   halfcheetah-150k: HalfCheetah-v4 in the paper preset's settings; td3-plain, td3-alh-g, td3-alh-a; 5 seeds;
          150k steps (where the authors' runs already separate ALH from TD3; about 3.5 h on a 2-core machine at
          two runs at a time, docs/mujoco.md).
+  halfcheetah-150k-norm: halfcheetah-150k's settings, 10 seeds, six arms: td3-plain and td3-alh-a on raw
+         observations, td3-plain-norm, td3-alh-a-norm-m-raw and td3-alh-a-norm with --normalize-obs (M reading raw
+         or standardised states), td3-plain-constant-h (plain TD3 given ALH's input width, a constant h).
   hopper-200k: the same on Hopper-v4 to 200k steps (the authors' Hopper runs separate ALH from TD3 at 150k
          and 200k); about 12 CPU-hours (6 hours on a 2-core machine at two runs at a time).
   sac-halfcheetah-50k: HalfCheetah-v4; sac-plain and sac-alh-a; 3 seeds; 50k steps with SAC's own 5k random
@@ -43,7 +46,8 @@ Offline presets (App. C; datasets made by experiments/make_datasets.py or Minari
 
 Online variants: {td3,ddpg,sac}-plain, {td3,ddpg,sac}-alh-g, {td3,ddpg,sac}-alh-a, and the ablations
 {td3,ddpg,sac}-alh-{g,a}-no-{detach,localization,adaptation} (sac: sac_alh.py, ALH on SAC; not in the
-paper). Each run lives in <results>/<env>__<variant>__seed<k>/ (eval.csv at its top when done).
+paper), and the input controls td3-plain-norm, td3-alh-a-norm-m-raw, td3-alh-a-norm and td3-plain-constant-h.
+Each run lives in <results>/<env>__<variant>__seed<k>/ (eval.csv at its top when done).
 Offline methods: alh-bc (ALH+BC), alh (no BC term), td3-bc (no hypothesis), bc (BC only) and the
 ablations alh-bc-no-{detach,localization,adaptation} and alh-no-{...}. Each run lives in
 <results>/<dataset id with '/' replaced by '.'>__<method>__seed<k>/.
@@ -74,6 +78,13 @@ for _base in ("alh-g", "alh-a"):
     for _ablation in ABLATIONS:
         MODES[f"{_base}-no-{_ablation}"] = [*MODES[_base], f"--no-{_ablation}"]
 VARIANTS = {f"{agent}-{mode}": (agent, flags) for agent in ("td3", "ddpg", "sac") for mode, flags in MODES.items()}
+# The input controls of the HalfCheetah grid (docs/mujoco.md): TD3 and ALH-a on standardised observations, M reading
+# raw or standardised states, and plain TD3 given ALH's input width with a constant hypothesis.
+INPUT_VARIANTS = {"td3-plain-norm": ["--no-hypothesis", "--normalize-obs"],
+                  "td3-alh-a-norm-m-raw": ["--adaptive", "--normalize-obs", "--hypothesis-input-scale", "raw"],
+                  "td3-alh-a-norm": ["--adaptive", "--normalize-obs"],
+                  "td3-plain-constant-h": ["--no-hypothesis", "--stand-in-hypothesis", "constant"]}
+VARIANTS.update({variant: ("td3", flags) for variant, flags in INPUT_VARIANTS.items()})
 PAPER_VARIANTS = [v for v, (agent, _) in VARIANTS.items() if agent in ("td3", "ddpg")]
 PAPER_ENVS = ["HalfCheetah-v4", "Hopper-v4", "Walker2d-v4", "Ant-v4", "Humanoid-v4", "Reacher-v4",
               "InvertedDoublePendulum-v4", "InvertedPendulum-v4"]
@@ -84,6 +95,9 @@ ONLINE_PRESETS = {
     "halfcheetah-150k": dict(envs=["HalfCheetah-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"], seeds=5,
                              total_timesteps=150_000, learning_starts=25_000, eval_frequency=5_000, eval_episodes=10,
                              truncation_as_terminal=True),
+    "halfcheetah-150k-norm": dict(envs=["HalfCheetah-v4"], variants=["td3-plain", "td3-alh-a", *INPUT_VARIANTS],
+                                  seeds=10, total_timesteps=150_000, learning_starts=25_000, eval_frequency=5_000,
+                                  eval_episodes=10, truncation_as_terminal=True),
     "hopper-200k": dict(envs=["Hopper-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"], seeds=5,
                         total_timesteps=200_000, learning_starts=25_000, eval_frequency=5_000, eval_episodes=10,
                         truncation_as_terminal=True),
@@ -233,8 +247,8 @@ def parse_args(argv=None):
     """Flags over the preset's values; the flags of the other setting (online or offline) are refused."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=list(PRESETS), default="small",
-                        help="see above; paper, halfcheetah-150k and hopper-200k run with --truncation-as-terminal "
-                             "(the authors' time limits), small and sac-halfcheetah-50k bootstrap through truncation "
+                        help="see above; paper, halfcheetah-150k[-norm] and hopper-200k run with "
+                             "--truncation-as-terminal (the authors' time limits), small and sac-halfcheetah-50k bootstrap through truncation "
                              "(the correct default)")
     parser.add_argument("--envs", nargs="+", help="online: env ids (default: the preset's)")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), help="online: default: the preset's")

@@ -70,7 +70,8 @@ def test_args_are_cleanrl_ddpg_defaults_without_td3_fields(ddpg):
 
 def test_args_match_td3_alh_except_td3_only_fields(ddpg, td3):
     """The two agents must differ in the algorithm only: same flags, same ALH defaults."""
-    td3_fields = {f.name: f.default for f in fields(td3.Args) if f.name not in {"policy_noise", "noise_clip"}}
+    td3_only = {"policy_noise", "noise_clip", "stand_in_hypothesis"}
+    td3_fields = {f.name: f.default for f in fields(td3.Args) if f.name not in td3_only}
     ddpg_fields = {f.name: f.default for f in fields(ddpg.Args)}
     assert ddpg_fields.pop("exp_name") == "ddpg_alh" and td3_fields.pop("exp_name") == "td3_alh"
     assert ddpg_fields == td3_fields

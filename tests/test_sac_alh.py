@@ -30,7 +30,7 @@ TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, 
 # With TINY: updates at steps 100..299; every policy_frequency = 2 steps a delayed update of 2 actor (and alpha)
 # steps; the weak model's every delta_mem = 10 steps.
 CRITIC_UPDATES, ACTOR_STEPS, WEAK_MODEL_UPDATES = 200, 200, 20
-TD3_ONLY = {"learning_rate", "policy_noise", "exploration_noise", "noise_clip"}
+TD3_ONLY = {"learning_rate", "policy_noise", "exploration_noise", "noise_clip", "stand_in_hypothesis"}
 SAC_ONLY = {"policy_lr", "q_lr", "target_network_frequency", "alpha", "autotune"}
 
 

@@ -18,7 +18,9 @@ def finished(results):
 
 
 def test_variants_cover_every_agent_and_every_ablation():
-    assert len(sweep.VARIANTS) == 27
+    assert len(sweep.VARIANTS) == 27 + 4  # and the HalfCheetah grid's four input controls, on TD3
+    assert sweep.VARIANTS["td3-alh-a-norm-m-raw"] == ("td3", ["--adaptive", "--normalize-obs",
+                                                              "--hypothesis-input-scale", "raw"])
     assert sweep.VARIANTS["td3-alh-a-no-adaptation"] == ("td3", ["--adaptive", "--no-adaptation"])
     assert sweep.VARIANTS["ddpg-plain"] == ("ddpg", ["--no-hypothesis"])
     assert sweep.VARIANTS["sac-plain"] == ("sac", ["--no-hypothesis"])
