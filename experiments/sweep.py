@@ -248,8 +248,8 @@ def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=list(PRESETS), default="small",
                         help="see above; paper, halfcheetah-150k[-norm] and hopper-200k run with "
-                             "--truncation-as-terminal (the authors' time limits), small and sac-halfcheetah-50k bootstrap through truncation "
-                             "(the correct default)")
+                             "--truncation-as-terminal (the authors' time limits), small and sac-halfcheetah-50k "
+                             "bootstrap through truncation (the correct default)")
     parser.add_argument("--envs", nargs="+", help="online: env ids (default: the preset's)")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), help="online: default: the preset's")
     parser.add_argument("--learning-starts", type=int, help="online: random warm-up steps")
