@@ -20,6 +20,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DONE = "done.json"
+PARTS = "parts.json"  # in an unfinished run folder: the provenance of each invocation that trained it so far
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
@@ -47,7 +48,7 @@ OUTPUT_ONLY_FLAGS = ("--save-value-curves",)
 def run_identity(config: dict) -> dict:
     """A run's config without what does not change its numbers: the last invocation's timing and provenance,
     and the output-only flags of its argv."""
-    identity = {k: v for k, v in config.items() if k not in ("wall_s", "resumed", "stopped", "provenance")}
+    identity = {k: v for k, v in config.items() if k not in ("wall_s", "resumed", "stopped", "provenance", "parts")}
     if "argv" in identity:
         identity["argv"] = [a for a in identity["argv"] if a not in OUTPUT_ONLY_FLAGS]
     return identity
@@ -103,13 +104,25 @@ def provenance() -> dict:
             "python": platform.python_version(), **versions}
 
 
+def record_part(folder: Path) -> None:
+    """Before an invocation trains the run of ``folder``: its ``provenance()`` appended to PARTS, so that a run
+    resumed on other code or another machine records where each of its parts came from."""
+    parts = json.loads((folder / PARTS).read_text()) if (folder / PARTS).is_file() else []
+    tmp = folder / (PARTS + ".tmp")
+    tmp.write_text(json.dumps([*parts, provenance()], indent=1, sort_keys=True))
+    os.replace(tmp, folder / PARTS)
+
+
 def mark_done(folder: Path, config: dict, wall_s: float | None = None, resumed: bool = False,
               stopped: dict | None = None) -> None:
     """done.json: the run's config and ``provenance()``, plus the wall time of the invocation that finished it and
-    whether that invocation resumed a checkpoint (then wall_s covers only the last part of the run), and for a run
-    that stopped on a non-finite loss, where (``stopped``: step, loss and value)."""
+    whether that invocation resumed a checkpoint (then wall_s covers only the last part of the run), for a run
+    that stopped on a non-finite loss, where (``stopped``: step, loss and value), and for a resumed run the
+    provenance of each part (``parts``, first to last, from PARTS)."""
     tmp = folder / (DONE + ".tmp")
     record = {**config, "provenance": provenance()}
+    if resumed and (folder / PARTS).is_file():
+        record["parts"] = json.loads((folder / PARTS).read_text())
     if wall_s is not None:
         record.update(wall_s=round(wall_s, 1), resumed=resumed)
     if stopped is not None:
@@ -177,6 +190,7 @@ def run_one(folder: Path, argv: list[str], config: dict, finish=None) -> tuple[P
             if folder.exists():
                 shutil.rmtree(folder)
             folder.mkdir(parents=True)
+        record_part(folder)
         start = time.time()
         # the training process holds the lock too: where this runner is killed (a lost Ray worker), the folder
         # stays locked until the training process has died with it, so a retry never trains beside it

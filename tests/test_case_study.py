@@ -244,6 +244,21 @@ FAKE_RUNS = {
 }
 
 
+def test_a_resumed_run_records_the_provenance_of_each_part(tmp_path, monkeypatch):
+    folder = tmp_path / "alh-a__non-bias__seed1"
+    folder.mkdir()
+    revisions = iter([{"commit": "aaa", "clean": True}, {"commit": "bbb", "clean": False},
+                      {"commit": "bbb", "clean": False}])
+    monkeypatch.setattr(common, "provenance", lambda: next(revisions))
+    common.record_part(folder)  # the first invocation, interrupted
+    common.record_part(folder)  # the one that resumed it, on other code
+    common.mark_done(folder, {"seed": 1}, wall_s=3.0, resumed=True)
+    done = json.loads((folder / "done.json").read_text())
+    assert done["parts"] == [{"commit": "aaa", "clean": True}, {"commit": "bbb", "clean": False}]
+    assert done["provenance"]["commit"] == "bbb"
+    assert common.is_done(folder, {"seed": 1})  # the parts are no part of the run's identity
+
+
 def write_fake_run(results, agent, scheme, seed, near_counts, ret, stopped=None, provenance=None):
     """A finished run folder as case_study.py leaves it: at each step, 10 evaluation episodes of 1 state each
     (with ``provenance``, as runs since it is recorded leave it: 2 states each, the first with its action, +1 at

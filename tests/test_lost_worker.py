@@ -139,6 +139,9 @@ def test_a_run_whose_ray_worker_dies_is_retried_and_resumes_from_its_checkpoint(
     done = {name: json.loads((results / name / "done.json").read_text()) for name in RUNS}
     assert done[VICTIM]["resumed"] is True  # the retried task resumed the checkpoint
     assert done[RUNS[1]]["resumed"] is False  # the other run was left alone
+    # the resumed run records the provenance of both of its parts, the finished-in-one-go run only its own
+    assert [part["commit"] for part in done[VICTIM]["parts"]] == [done[VICTIM]["provenance"]["commit"]] * 2
+    assert "parts" not in done[RUNS[1]]
     # and the resumed run's evaluations are those of a run that was never interrupted
     fresh = tmp_path / "fresh"
     sweep.main([*GRID, "--variants", "td3-alh-a", "--results", str(fresh), "--jobs", "1"])
