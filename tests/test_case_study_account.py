@@ -1,0 +1,56 @@
+"""experiments/case_study_account.py on hand-made run folders: family W with its Holm-adjusted p, test C on the fresh
+seeds, the arriving seeds two arms share, and the hypothesis measures' table and figure."""
+
+import json
+
+from scipy import stats
+
+from experiments import case_study_account as account
+from tests.test_case_study import write_fake_run
+
+ARRIVES, STAYS = [10, 10, 10, 10], [0, 0, 0, 0]  # near-480 counts of 10 at each evaluation
+
+
+def fake_arm(root, folder, agent, arriving_seeds, seeds=range(1, 5)):
+    for seed in seeds:
+        write_fake_run(root / folder, agent, "non-bias", seed, ARRIVES if seed in arriving_seeds else STAYS, 1.0)
+
+
+def test_family_w_test_c_and_shared_seeds(tmp_path, capsys):
+    root = tmp_path / "results"
+    fake_arm(root, "case_study_raw_rerun", "td3", set())
+    fake_arm(root, "case_study_raw_rerun", "alh-g", {1, 2})
+    fake_arm(root, "case_study_width", "td3-constant-h", {1, 2, 3, 4})
+    fake_arm(root, "case_study_confirm", "alh-a-scaled-m-raw", {31, 32, 33}, seeds=range(31, 35))
+    fake_arm(root, "case_study_confirm", "td3-scaled", {31}, seeds=range(31, 35))
+    fake_arm(root, "case_study_input_scale", "td3-scaled", {1, 2})
+    account.main(["--results-root", str(root), "--out", str(tmp_path / "out")])
+    page = (tmp_path / "out" / "account.md").read_text()
+    # W2 (constant h against TD3: 4/4 against 0/4) and W3 (ALH-g against constant h: 2/4 against 4/4) have both arms
+    p2 = stats.fisher_exact([[4, 0], [0, 4]]).pvalue
+    p3 = stats.fisher_exact([[2, 2], [4, 0]]).pvalue
+    assert "| TD3, constant h | TD3 | a constant extra input, and the width | 4/4 " in page
+    assert f"| {p2:.3f} | {min(1, 2 * p2):.3f} |" in page and f"| {p3:.3f} | {max(min(1, 2 * p2), p3):.3f} |" in page
+    assert "2 of the 6 comparisons of family W" in page
+    # test C on seeds 31-34: 3/4 against 1/4, one-sided; the pooled row adds the committed seeds 1-4 of scaled TD3
+    p_c = stats.fisher_exact([[3, 1], [1, 3]], alternative="greater").pvalue
+    assert "| 31-34 (test C) | ALH-a scaled, M raw | 3/4 " in page and f"one-sided {p_c:.3f} |" in page
+    assert "| all (description) | ALH-a scaled, M raw | 3/4 " in page and "| 3/8 [" in page
+    assert "| TD3 | ALH-g | 4 | 0 | 2 | 0 |" in page and "| ALH-g | TD3, constant h | 4 | 2 | 4 | 2 |" in page
+    assert "No run with hypothesis measures has finished yet." in page
+    assert not (tmp_path / "out" / "hypothesis_measures.png").exists()
+
+
+def test_measures_table_and_figure(tmp_path):
+    root = tmp_path / "results"
+    fake_arm(root, "case_study_measures", "alh-g", set(), seeds=range(1, 4))
+    for seed, share in zip(range(1, 4), (0.9, 0.95, 1.0), strict=True):
+        measures = {name: 0.5 for name in account.SHOWN} | {"saturated_share": share}
+        (root / "case_study_measures" / f"alh-g__non-bias__seed{seed}" / "hypothesis_measures.json").write_text(
+            json.dumps(measures))
+    account.main(["--results-root", str(root), "--out", str(tmp_path / "out")])
+    page = (tmp_path / "out" / "account.md").read_text()
+    assert "| measure | ALH-g (seeds 1-10), n = 3 |" in page
+    assert "| M's first layer: share of (unit, tuple) saturated | 0.95 [0.9, 1] |" in page
+    assert "| h_0: norm | 0.5 [0.5, 0.5] |" in page
+    assert (tmp_path / "out" / "hypothesis_measures.png").stat().st_size > 1000
