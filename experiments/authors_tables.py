@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from experiments.authors_runs import PAPER_STEPS, SOURCE, mujoco_runs, offline_runs
 from experiments.offline_report import ALL_DATASETS, as_datasets, table3_lines, table4, table4_lines
-from experiments.online_report import difference_cell, table1_lines, table2_lines
-from experiments.stats import values_at
+from experiments.online_report import p_value, table1_lines, table2_lines
+from experiments.stats import difference_test, holm_adjusted, values_at
 
 PAPER_TASKS = ["HalfCheetah-v3", "Hopper-v3", "Walker2d-v3", "Ant-v3", "Humanoid-v3", "Reacher-v2",
                "InvertedDoublePendulum-v2", "InvertedPendulum-v2"]
@@ -45,13 +45,25 @@ def authors_report() -> str:
                                 "three)", TABLE1_LABELS.get)]
     lines += ["", "## ALH minus the plain agent at 1M steps, per task (their seeds)", "",
               "| task | " + " | ".join(f"{a}-{m} - {a}-plain" for a, m in ALH_PAIRS) + " |", "|---|---|---|---|---|"]
-    for env, per in online.items():
-        cells = [difference_cell(values_at(per[f"{a}-{m}"], PAPER_STEPS), values_at(per[f"{a}-plain"], PAPER_STEPS))
-                 for a, m in ALH_PAIRS]
+    tests = {(env, a, m): difference_test(values_at(per[f"{a}-{m}"], PAPER_STEPS),
+                                          values_at(per[f"{a}-plain"], PAPER_STEPS))
+             for env, per in online.items() for a, m in ALH_PAIRS}
+    holm = {}
+    for agent in ("td3", "ddpg"):  # one family per learner: its tasks x 2 variants
+        keys = [k for k in tests if k[1] == agent]
+        holm.update(zip(keys, holm_adjusted([tests[k][3] for k in keys]), strict=True))
+    for env in online:
+        cells = []
+        for a, m in ALH_PAIRS:
+            point, lo, hi, p = tests[env, a, m]
+            cell = f"{point:+.1f} [{lo:.1f}, {hi:.1f}], {p_value(p)}, Holm {holm[env, a, m]:.2g}"
+            cells.append(f"**{cell}**" if holm[env, a, m] < 0.05 else cell)
         lines.append(f"| {env} | " + " | ".join(cells) + " |")
     lines += ["", "Mean final return of the ALH variant minus the plain agent's, 10 seeds each, with its 95% Welch "
-                  "t-interval and the two-sided p of the exact permutation test of the difference in means; a "
-                  "difference with p >= 0.05 (or an interval that holds 0) does not tell the two apart."]
+                  "t-interval (per comparison) and the two-sided p of the exact permutation test of the difference "
+                  f"in means. Each learner's {2 * len(online)} comparisons ({len(online)} tasks x 2 variants) are one "
+                  "family; 'Holm' is the p adjusted over it by Holm's step-down method (stats.holm_adjusted), and a "
+                  "difference holds (bold) only where that is below 0.05."]
     lines += table2_lines(online, "HalfCheetah-v3", "td3")
     lines += ["", *table3_lines(offline, "D4RL-normalised score (5 seeds, 1M gradient steps)", True, paper_row=False)]
     lines += table4_lines(offline, "D4RL-normalised score, the five halfcheetah datasets")

@@ -174,3 +174,17 @@ def fisher_two_sided(successes: int, n: int, other_successes: int, other_n: int)
     """Two-sided Fisher exact test that two groups arrive at different rates: the probability of every split
     of the pooled arrivals that is no more likely than the observed one."""
     return stats.fisher_exact(contingency_table(successes, n, other_successes, other_n)).pvalue
+
+
+def holm_adjusted(pvalues: list[float]) -> list[float]:
+    """Holm's step-down adjusted p of a family of N comparisons, in the input order: with the p sorted ascending,
+    the i-th smallest (1-based) becomes max over j <= i of min(1, (N - j + 1) p_(j)). A comparison holds over the
+    family, at family-wise error 0.05 whatever the dependence between the tests, where its adjusted p is below 0.05;
+    it rejects at least what Bonferroni (N p) rejects. Ties keep their input order; a family of one is unchanged."""
+    n = len(pvalues)
+    adjusted = [0.0] * n
+    running = 0.0
+    for rank, index in enumerate(sorted(range(n), key=lambda i: pvalues[i])):
+        running = max(running, min(1.0, (n - rank) * pvalues[index]))
+        adjusted[index] = running
+    return adjusted

@@ -60,3 +60,19 @@ def test_difference_test_of_the_hopper_runs_the_issue_recomputed():
     point, low, high, p = stats.difference_test(alh_a, td3)
     assert round(point) == 1109 and (round(low), round(high)) == (-532, 2750)
     assert p == pytest.approx(30 / 252, abs=1e-12)  # 30 of the 252 splits as extreme
+
+
+def test_holm_adjusted_steps_down_in_the_input_order():
+    # sorted: 0.01 (x3 = 0.03), 0.03 (x2 = 0.06), 0.04 (x1 = 0.04, raised to the running max 0.06)
+    assert stats.holm_adjusted([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06], abs=1e-15)
+    assert stats.holm_adjusted([0.2]) == [0.2]
+    assert stats.holm_adjusted([]) == []
+    # capped at 1: 2 x 0.6 and 0.9 (raised to 1)
+    assert stats.holm_adjusted([0.9, 0.6]) == [1.0, 1.0]
+    # 4 x 0.01 = 0.04, 3 x 0.02 = 0.06, 2 x 0.02 = 0.04 -> 0.06, 1 x 0.5
+    assert stats.holm_adjusted([0.5, 0.02, 0.01, 0.02]) == pytest.approx([0.5, 0.06, 0.04, 0.06], abs=1e-15)
+    # never below Bonferroni's nor above it: Holm's adjusted p lies between p and N p
+    rng = np.random.default_rng(1)
+    p = list(rng.random(12) ** 3)
+    adjusted = stats.holm_adjusted(p)
+    assert all(a >= q and a <= min(1.0, 12 * q) + 1e-15 for a, q in zip(adjusted, p, strict=True))
