@@ -32,7 +32,7 @@ from experiments.case_study_runs import (
     present,
     value_at,
 )
-from experiments.stats import fisher_one_sided, fisher_two_sided, wilson_interval
+from experiments.stats import fisher_one_sided, fisher_two_sided, holm_adjusted, wilson_interval
 
 SUMMARY_FRACTIONS = (0.5, 0.75, 1.0)  # fixed-step table: these fractions of the last common evaluation step
 VALUE_PEAK_STEPS = (50_000, 100_000)  # where the value-peak table compares ours with the authors' runs
@@ -277,7 +277,7 @@ def value_peak_table(runs, authors=None, steps=VALUE_PEAK_STEPS) -> str:
 
 
 # The comparisons the controls were run for, each between two agents that differ in one thing: (agent, agent, what
-# differs). Their p values are reported together, with their number (a Bonferroni line for the family).
+# differs). Their p values are reported together, with Holm's adjustment over the family.
 PLANNED = [
     ("alh-g-scaled-m-raw", "alh-g-scaled", "M's input (raw against scaled), scaled networks"),
     ("alh-a-scaled-m-raw", "alh-a-scaled", "M's input (raw against scaled), scaled networks"),
@@ -333,24 +333,26 @@ def arms_table(runs, scheme: str = "non-bias") -> str:
 
 
 def planned_table(runs, scheme: str = "non-bias") -> str:
-    """The planned comparisons (PLANNED) whose two agents both ran: their arrival rates by the budget and the
-    two-sided Fisher exact p, with how many comparisons the family holds."""
+    """The planned comparisons (PLANNED) whose two agents both ran: their arrival rates by the budget, the two-sided
+    Fisher exact p and the p adjusted by Holm's method over the comparisons made."""
     step = budget(runs)
     made = [(a, b, what) for a, b, what in PLANNED if (a, scheme) in runs and (b, scheme) in runs]
     if not made:
         return "None of the planned comparisons has both of its agents here.\n"
-    lines = ["| agent | against | what differs | agent arrived | other arrived | p (two-sided) |",
-             "|---|---|---|---|---|---|"]
+    rows, ps = [], []
     for a, b, what in made:
         ka, na = len(arrivals_by(runs[(a, scheme)], step)), len(runs[(a, scheme)])
         kb, nb = len(arrivals_by(runs[(b, scheme)], step)), len(runs[(b, scheme)])
-        lines.append(f"| {LABELS[a]} | {LABELS[b]} | {what} | {rate_cell(ka, na)} | {rate_cell(kb, nb)} "
-                     f"| {p_cell(fisher_two_sided(ka, na, kb, nb))} |")
+        ps.append(fisher_two_sided(ka, na, kb, nb))
+        rows.append(f"| {LABELS[a]} | {LABELS[b]} | {what} | {rate_cell(ka, na)} | {rate_cell(kb, nb)} ")
+    lines = ["| agent | against | what differs | agent arrived | other arrived | p (two-sided) | Holm |",
+             "|---|---|---|---|---|---|---|"]
+    lines += [f"{row}| {p_cell(p)} | {p_cell(h)} |" for row, p, h in zip(rows, ps, holm_adjusted(ps), strict=True)]
     lines += ["", f"{len(made)} of the {len(PLANNED)} comparisons planned before the control runs (each pair "
               f"differs in one thing, named; the others lack an agent here); arrivals by {step}; p: two-sided Fisher "
-              f"exact test that the two rates differ, exact at any number of seeds. Over the {len(PLANNED)} planned "
-              f"comparisons, a p below 0.05 / {len(PLANNED)} = {0.05 / len(PLANNED):.4f} holds with a Bonferroni "
-              "correction for the whole family."]
+              f"exact test that the two rates differ, exact at any number of seeds; Holm: the p adjusted by Holm's "
+              f"method over the {len(made)} comparisons here, a comparison holding over the family where it is "
+              "below 0.05."]
     return "\n".join(lines) + "\n"
 
 

@@ -530,10 +530,10 @@ def test_every_agent_table_the_planned_comparisons_and_where_the_runs_came_from(
     planned = case_study_report.planned_table(runs).splitlines()
     # both planned comparisons whose agents are here: 1/2 against 0/2 and against 2/2, each p = 1 by Fisher
     assert planned[2] == ("| ALH-g scaled, M raw | ALH-g scaled | M's input (raw against scaled), scaled networks "
-                          "| 1/2 = 0.50 [0.09, 0.91] | 0/2 = 0.00 [0.00, 0.66] | 1.000 |")
+                          "| 1/2 = 0.50 [0.09, 0.91] | 0/2 = 0.00 [0.00, 0.66] | 1.000 | 1.000 |")
     assert planned[3].startswith("| ALH-g scaled, M raw | TD3 scaled | a hypothesis from M on raw states, or none")
     assert len(planned) == 6 and planned[5].startswith("2 of the 13 comparisons planned")
-    assert "0.05 / 13 = 0.0038" in planned[5]
+    assert "Holm's method over the 2 comparisons here" in planned[5]
     origin = case_study_report.provenance_table(runs).splitlines()
     assert origin[2] == "| non-bias | TD3 scaled | 2 | not recorded | – | – |"
     assert origin[4] == ("| non-bias | ALH-g scaled, M raw | 2 | aaaaaaa, aaaaaaa (changed tree) | AMD EPYC "
