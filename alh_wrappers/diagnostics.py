@@ -69,7 +69,9 @@ def hypothesis_measures(model: HypothesisModel, grid: torch.Tensor, batch: torch
     - localized_*: the ``spread`` of the localized h of a replay ``batch`` of tuples (B, input_dim), multisets of
       ``mini_batch_size`` drawn with ``generator``;
     - adaptive_*: the ``spread`` of h' along each evaluation episode of ``episodes_h`` (one (T, d_H) tensor an
-      episode, the h' each action was chosen with), averaged over the episodes; adaptive_all_*: over all their steps;
+      episode, the h' each action was chosen with, the first being h_0), averaged over the episodes;
+      adaptive_later_*: the same without the first (how far h' moves once it has left h_0); adaptive_all_*: over
+      all their steps;
     - h0_norm, and h0_angle_to_localized: the angle (degrees) between h_0, where rollout and evaluation start,
       and the mean localized h, what training feeds."""
     batch = model._tuple_input(batch)
@@ -80,6 +82,8 @@ def hypothesis_measures(model: HypothesisModel, grid: torch.Tensor, batch: torch
     out.update({f"localized_{k}": v for k, v in spread(localized).items()})
     per_episode = [spread(h) for h in episodes_h]
     out.update({f"adaptive_{k}": sum(s[k] for s in per_episode) / len(per_episode) for k in per_episode[0]})
+    later = [spread(h[1:]) for h in episodes_h if len(h) > 1]
+    out.update({f"adaptive_later_{k}": sum(s[k] for s in later) / len(later) for k in later[0]} if later else {})
     out.update({f"adaptive_all_{k}": v for k, v in spread(torch.cat(episodes_h)).items()})
     out["h0_norm"] = float(torch.linalg.vector_norm(model.h0.double()))
     out["h0_angle_to_localized"] = angle_degrees(model.h0, localized.mean(dim=0))

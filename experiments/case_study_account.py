@@ -47,12 +47,14 @@ MEASURED = [("case_study_measures", "alh-g"), ("case_study_measures", "alh-a-sca
             ("case_study_measures", "alh-a-scaled-m-raw"), ("case_study_confirm", "alh-a-scaled-m-raw")]
 SHOWN = {"saturated_share": "M's first layer: share of (unit, tuple) saturated",
          "saturated_units": "M's first layer: units saturated on every tuple",
-         "embedding_mean_norm": "unit embeddings: norm of their mean (1: all equal)",
+         "embedding_mean_norm": "unit embeddings: 1 - norm of their mean (0: all equal)",
          "embedding_max_distance": "unit embeddings: largest distance",
          "localized_rms_to_mean": "localized h over a replay batch: rms distance to mean",
          "localized_max_distance": "localized h over a replay batch: largest distance",
          "adaptive_rms_to_mean": "h' along an evaluation episode: rms distance to mean",
          "adaptive_max_distance": "h' along an evaluation episode: largest distance",
+         "adaptive_later_rms_to_mean": "h' after its first step (h_0 left): rms distance to mean",
+         "adaptive_later_max_distance": "h' after its first step (h_0 left): largest distance",
          "h0_norm": "h_0: norm",
          "h0_angle_to_localized": "h_0: angle to the mean localized h (degrees)"}
 
@@ -131,6 +133,11 @@ def shared_table(arms: dict[str, list[dict]]) -> str:
     return "\n".join(lines) + "\n\nA description: no test.\n"
 
 
+def shown(measures: dict, name: str) -> float:
+    """A measure as the table and figure show it: the embeddings' mean norm as its distance from 1."""
+    return 1.0 - measures[name] if name == "embedding_mean_norm" else measures[name]
+
+
 def measures_of(root: Path, folder: str, agent: str) -> list[dict]:
     """The hypothesis_measures.json of every finished run of ``agent`` in ``root / folder``, by seed."""
     return [json.loads((root / folder / f"{agent}__non-bias__seed{r['seed']}" / MEASURES).read_text())
@@ -152,7 +159,7 @@ def measures_table(measured: dict[tuple[str, str], list[dict]]) -> str:
     for name, what in SHOWN.items():
         cells = []
         for key in columns:
-            x = np.array([m[name] for m in measured[key]])
+            x = np.array([shown(m, name) for m in measured[key]])
             cells.append(f"{np.median(x):.3g} [{x.min():.3g}, {x.max():.3g}]")
         lines.append(f"| {what} | " + " | ".join(cells) + " |")
     lines += ["", "Median [min, max] over seeds, from each run's model at 50k and its last checkpoint's replay buffer "
@@ -168,7 +175,7 @@ def draw_measures(measured: dict[tuple[str, str], list[dict]], path: Path) -> No
     rng = np.random.default_rng(0)  # horizontal jitter only, so that equal values stay visible
     for ax, (name, what) in zip(axes.flat, SHOWN.items(), strict=False):
         for i, key in enumerate(columns):
-            x = np.array([m[name] for m in measured[key]])
+            x = np.array([shown(m, name) for m in measured[key]])
             ax.plot(i + rng.uniform(-0.15, 0.15, len(x)), x, "o", ms=3, alpha=0.7)
         ax.set_xticks(range(len(columns)), [measured_label(*k) for k in columns], fontsize=6)
         ax.set_title(what, fontsize=7)

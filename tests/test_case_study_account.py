@@ -53,4 +53,5 @@ def test_measures_table_and_figure(tmp_path):
     assert "| measure | ALH-g (seeds 1-10), n = 3 |" in page
     assert "| M's first layer: share of (unit, tuple) saturated | 0.95 [0.9, 1] |" in page
     assert "| h_0: norm | 0.5 [0.5, 0.5] |" in page
+    assert "| unit embeddings: 1 - norm of their mean (0: all equal) | 0.5 [0.5, 0.5] |" in page
     assert (tmp_path / "out" / "hypothesis_measures.png").stat().st_size > 1000

@@ -64,6 +64,7 @@ def test_hypothesis_measures_of_the_two_models():
     assert constant["localized_rms_to_mean"] == constant["localized_max_distance"] == 0.0
     assert constant["h0_norm"] == 1.0 and constant["h0_angle_to_localized"] == 90.0
     assert constant["adaptive_max_distance"] == math.sqrt(2) and constant["adaptive_all_mean_norm"] == math.sqrt(0.5)
+    assert constant["adaptive_later_max_distance"] == 0.0  # one h' after the first: nothing moves
     varying = hypothesis_measures(built_model(vary=True), tuples(STATES), batch, 8, episode,
                                   torch.Generator().manual_seed(0))
     # each localized h is the mean of 8 embeddings of +-e1: some multisets have more of one sign than the other
