@@ -84,8 +84,8 @@ INPUT_VARIANTS = {"td3-plain-norm": ["--no-hypothesis", "--normalize-obs"],
                   "td3-alh-a-norm-m-raw": ["--adaptive", "--normalize-obs", "--hypothesis-input-scale", "raw"],
                   "td3-alh-a-norm": ["--adaptive", "--normalize-obs"],
                   "td3-plain-constant-h": ["--no-hypothesis", "--stand-in-hypothesis", "constant"]}
+PAPER_VARIANTS = [v for v, (agent, _) in VARIANTS.items() if agent in ("td3", "ddpg")]  # the controls are not
 VARIANTS.update({variant: ("td3", flags) for variant, flags in INPUT_VARIANTS.items()})
-PAPER_VARIANTS = [v for v, (agent, _) in VARIANTS.items() if agent in ("td3", "ddpg")]
 PAPER_ENVS = ["HalfCheetah-v4", "Hopper-v4", "Walker2d-v4", "Ant-v4", "Humanoid-v4", "Reacher-v4",
               "InvertedDoublePendulum-v4", "InvertedPendulum-v4"]
 ONLINE_PRESETS = {
