@@ -10,6 +10,7 @@ width, and the best arm on fresh seeds"), from the committed grids, as account.m
   range over seeds of every measure, and one panel a measure.
 
     python experiments/case_study_account.py --out experiments/results/case_study_width/figures
+    python experiments/case_study_account.py --parts measures --out experiments/results/case_study_measures/figures
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from experiments.figures import CASE_STUDY, panel_grid, plt, save_png
 from experiments.stats import fisher_one_sided, fisher_two_sided, holm_adjusted, wilson_interval
 
 BUDGET = 50_000
+PARTS = ("w", "c", "shared", "measures")
 # arm -> (results folder under --results-root, agent): every arm of family W and the pairs it shares seeds with
 ARMS = {"td3": ("case_study_raw_rerun", "td3"), "alh-g": ("case_study_raw_rerun", "alh-g"),
         "alh-a": ("case_study_raw_rerun", "alh-a"), "td3-scaled": ("case_study_input_scale", "td3-scaled"),
@@ -189,16 +191,18 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results-root", type=Path, default=ROOT / "experiments" / "results")
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS),
+                        help="the sections to write (default: all); 'measures' alone reads no arrival")
     opts = parser.parse_args(argv)
     arms = {name: runs_of(opts.results_root, folder, agent) for name, (folder, agent) in ARMS.items()}
     measured = {key: measures_of(opts.results_root, *key) for key in MEASURED}
     opts.out.mkdir(parents=True, exist_ok=True)
-    sections = [("Family W: a plain agent given ALH's input width", family_w_table(arms)),
-                ("Test C: the best arm on fresh seeds", confirmation_table(opts.results_root, arms)),
-                ("Arriving seeds that two arms share", shared_table(arms)),
-                ("What the hypothesis carries", measures_table(measured))]
-    (opts.out / "account.md").write_text("\n".join(f"## {title}\n\n{table}" for title, table in sections))
-    if any(measured.values()):
+    sections = {"w": ("Family W: a plain agent given ALH's input width", lambda: family_w_table(arms)),
+                "c": ("Test C: the best arm on fresh seeds", lambda: confirmation_table(opts.results_root, arms)),
+                "shared": ("Arriving seeds that two arms share", lambda: shared_table(arms)),
+                "measures": ("What the hypothesis carries", lambda: measures_table(measured))}
+    (opts.out / "account.md").write_text("\n".join(f"## {sections[p][0]}\n\n{sections[p][1]()}" for p in opts.parts))
+    if "measures" in opts.parts and any(measured.values()):
         draw_measures(measured, opts.out / "hypothesis_measures.png")
     print(f"account.md{' and hypothesis_measures.png' if any(measured.values()) else ''} in {opts.out}")
 

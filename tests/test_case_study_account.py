@@ -55,3 +55,5 @@ def test_measures_table_and_figure(tmp_path):
     assert "| h_0: norm | 0.5 [0.5, 0.5] |" in page
     assert "| unit embeddings: 1 - norm of their mean (0: all equal) | 0.5 [0.5, 0.5] |" in page
     assert (tmp_path / "out" / "hypothesis_measures.png").stat().st_size > 1000
+    account.main(["--results-root", str(root), "--out", str(tmp_path / "only"), "--parts", "measures"])
+    assert (tmp_path / "only" / "account.md").read_text().startswith("## What the hypothesis carries")
