@@ -14,6 +14,19 @@ from gymnasium import spaces
 from alh_wrappers.model import HypothesisModel
 
 
+def split_observation(obs: Any, state_dim: int) -> tuple[Any, Any]:
+    """(s, h') of observations [s, h']: one (|s| + d_H,) or a batch (..., |s| + d_H), numpy or torch, whose first
+    ``state_dim`` = |s| columns are the state; both are views of ``obs`` (h' is empty for an observation without
+    one). The one split of [s, h'] in the project: the wrapper's ``split`` and the agent scripts use it.
+
+    Example:
+        >>> s, h = split_observation(np.arange(5.0), 2)
+        >>> s.tolist(), h.tolist()
+        ([0.0, 1.0], [2.0, 3.0, 4.0])
+    """
+    return obs[..., :state_dim], obs[..., state_dim:]
+
+
 class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Observations become [s, h'] with h' the current hypothesis (Algorithm 1).
 
@@ -55,10 +68,6 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
         1.0
     """
 
-    reset_hypothesis = True  # class default: wrappers pickled into checkpoints before this option had none
-
-    hypothesis_input = None  # class default, as reset_hypothesis
-
     def __init__(self, env: gym.Env, model: HypothesisModel, adaptive: bool = True, reset_hypothesis: bool = True,
                  hypothesis_input: Callable[[np.ndarray], np.ndarray] | None = None):
         if isinstance(env, gym.vector.VectorEnv):
@@ -94,20 +103,12 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
         self.state: np.ndarray | None = None
 
     def split(self, obs: Any) -> tuple[Any, Any]:
-        """(s, h') of observations [s, h'] of this wrapper: one (|s| + d_H,) or a batch (..., |s| + d_H), numpy or
-        torch; both are views of ``obs``."""
-        return obs[..., : self.state_dim], obs[..., self.state_dim :]
+        """(s, h') of observations [s, h'] of this wrapper (``split_observation``)."""
+        return split_observation(obs, self.state_dim)
 
     def set_model(self, model: HypothesisModel) -> None:
         """Attach the live model again (after unpickling, e.g. when resuming a checkpoint)."""
         self.model = model
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        # wrappers pickled into checkpoints before the attributes had these names
-        for old, new in (("obs_dim", "state_dim"), ("raw_observation", "state")):
-            if old in state:
-                state[new] = state.pop(old)
-        self.__dict__.update(state)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

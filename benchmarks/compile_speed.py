@@ -17,16 +17,13 @@ wide, B = 256) and 'case-study' (|s| = |a| = 1, 64 wide, B = 512).
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import torch
 import torch.nn.functional as F
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments.common import load_script  # noqa: E402
+from cleanrl_alh import td3_alh
 
 SHAPES = {"hopper": dict(obs_dim=11, action_dim=3, width=256, batch=256),
           "case-study": dict(obs_dim=1, action_dim=1, width=64, batch=512)}
@@ -93,15 +90,13 @@ def main():
     if opts.updates <= 0:
         parser.error("--updates must be positive")
     torch.set_num_threads(opts.threads)
-    td3 = load_script("td3_alh")
-    sys.modules[td3.__name__] = td3  # dynamo looks the networks' module up by name
     rows = []
     for name in opts.shapes:
         shape = SHAPES[name]
         data = batches(shape, 50)
         rates, critics = {}, {}
         for compiled in (False, True):
-            update, qf1 = make_update(td3, shape, compiled)
+            update, qf1 = make_update(td3_alh, shape, compiled)
             start = time.perf_counter()
             for step in range(20):  # compilation happens here, for the compiled variant
                 update(step, data[step % len(data)])

@@ -12,14 +12,11 @@ script checks that they agree.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from alh_wrappers import HypothesisModel  # noqa: E402
+from alh_wrappers import HypothesisModel
 
 
 def seconds(fn, repeats):

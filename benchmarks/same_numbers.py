@@ -7,10 +7,12 @@ another one, compared bit for bit (each evaluation's returns, and every tensor o
 
 A change that only moves code must pass this on one machine. Each run is its own process started in the checkout
 it tests, with that checkout first on PYTHONPATH, so each imports its own alh_wrappers, envs and run plumbing.
-Runs: td3_alh.py (plain, ALH-g, ALH-a, ALH-a with --scale-bounded-obs), ddpg_alh.py and sac_alh.py (plain, ALH-a),
-on MultiNormEnv-v0 and Hopper-v4, 600 steps with 300 warm-up steps; td3_bc_alh.py (ALH+BC, TD3+BC) for 200
-gradient steps on a small Minari dataset of random Hopper-v4 episodes made here. Model-file entries that hold no
-number of the run (its name, the flags) are compared on the flags both versions have.
+Runs: td3_alh.py (plain, ALH-g, ALH-a, ALH-a with --scale-bounded-obs, ALH-g with --authors-rollout and value
+curves, ALH-a with --normalize-obs and M raw, plain with a constant stand-in h), ddpg_alh.py and sac_alh.py (plain,
+ALH-a, ALH-a with --normalize-obs), on MultiNormEnv-v0 and Hopper-v4, 600 steps with 300 warm-up steps;
+td3_bc_alh.py (ALH+BC, TD3+BC) for 200 gradient steps on a small Minari dataset of random Hopper-v4 episodes made
+here. Model-file entries that hold no number of the run (its name, the flags) are compared on the flags both
+versions have.
 """
 
 from __future__ import annotations
@@ -33,9 +35,14 @@ OFFLINE = ["--total-timesteps", "200", "--batch-size", "64", "--eval-frequency",
            "--hidden-dim", "32", "--hypothesis-hidden-dim", "32", "--save-model", "--no-cuda", "--torch-threads", "1",
            "--no-progress", "--seed", "3", "--dataset-id", "same-numbers/hopper/random-v0"]
 VARIANTS = {"td3_alh": {"plain": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"],
-                        "alh-a-scaled": ["--adaptive", "--scale-bounded-obs"]},
-            "ddpg_alh": {"plain": ["--no-hypothesis"], "alh-a": ["--adaptive"]},
-            "sac_alh": {"plain": ["--no-hypothesis"], "alh-a": ["--adaptive"]},
+                        "alh-a-scaled": ["--adaptive", "--scale-bounded-obs"],
+                        "alh-g-authors": ["--authors-rollout", "--save-value-curves"],
+                        "alh-a-norm-m-raw": ["--adaptive", "--normalize-obs", "--hypothesis-input-scale", "raw"],
+                        "constant-h": ["--no-hypothesis", "--stand-in-hypothesis", "constant"]},
+            "ddpg_alh": {"plain": ["--no-hypothesis"], "alh-a": ["--adaptive"],
+                         "alh-a-norm": ["--adaptive", "--normalize-obs"]},
+            "sac_alh": {"plain": ["--no-hypothesis"], "alh-a": ["--adaptive"],
+                        "alh-a-norm": ["--adaptive", "--normalize-obs"]},
             "td3_bc_alh": {"alh-bc": [], "td3-bc": ["--no-hypothesis"]}}
 ENVS = ["MultiNormEnv-v0", "Hopper-v4"]
 NOT_NUMBERS = {"run_name", "args", "script"}
@@ -52,8 +59,8 @@ def runs(only):
                 out.append((f"{script}__{variant}", script, [*OFFLINE, *flags]))
                 continue
             for env_id in ENVS:
-                if "--scale-bounded-obs" in flags and env_id != "MultiNormEnv-v0":
-                    continue  # nothing to scale on MuJoCo
+                if {"--scale-bounded-obs", "--save-value-curves"} & set(flags) and env_id != "MultiNormEnv-v0":
+                    continue  # nothing to scale on MuJoCo, and value curves are MultiNormEnv's
                 out.append((f"{script}__{variant}__{env_id}", script, ["--env-id", env_id, *ONLINE, *flags]))
     return out
 

@@ -36,8 +36,9 @@ from __future__ import annotations
 
 import argparse
 import collections
-import importlib.util
+import importlib
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -84,13 +85,6 @@ KINDS = {
 }
 
 
-def load_script(root: Path, name: str):
-    spec = importlib.util.spec_from_file_location(f"script_{name}", root / "cleanrl_alh" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def timed_run(script, flags, warmup, steps, runs_dir, device, on_first=None, on_last=None, clock=time.perf_counter):
     """Run the script for warmup + steps steps; return the seconds (of ``clock``) from its first to its last
     replay sample: steps - 1 whole training steps. ``on_first`` / ``on_last`` run at those two moments."""
@@ -122,8 +116,8 @@ CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 
 
 def worker(root: Path, threads: int, device: str, clock: str) -> None:
-    """Answer timing requests (one JSON line each on stdin) with updates/s, using the scripts under ``root``."""
-    sys.path.insert(0, str(root))
+    """Answer timing requests (one JSON line each on stdin) with updates/s, using the scripts under ``root`` (which
+    Worker puts first on the worker's PYTHONPATH, so that cleanrl_alh and alh_wrappers are that checkout's)."""
     if threads:
         torch.set_num_threads(threads)
     scripts = {}
@@ -132,7 +126,8 @@ def worker(root: Path, threads: int, device: str, clock: str) -> None:
             request = json.loads(line)
             name = request["script"]
             if name not in scripts:
-                scripts[name] = load_script(root, name) if (root / "cleanrl_alh" / f"{name}.py").exists() else None
+                has_script = (root / "cleanrl_alh" / f"{name}.py").exists()
+                scripts[name] = importlib.import_module(f"cleanrl_alh.{name}") if has_script else None
             rate = None
             if scripts[name] is not None:
                 seconds = timed_run(scripts[name], request["flags"], request["warmup"], request["steps"], runs_dir,
@@ -142,10 +137,15 @@ def worker(root: Path, threads: int, device: str, clock: str) -> None:
 
 
 class Worker:
+    """One worker process that times the scripts of the checkout ``root``: that checkout first on its PYTHONPATH
+    and its working directory, so that it imports that checkout's packages, whatever is installed."""
+
     def __init__(self, root: Path, threads: int, device: str, clock: str):
         command = [sys.executable, __file__, "--worker", str(root), "--threads", str(threads), "--device", device,
                    "--clock", clock]
-        self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=root)
+        path = os.pathsep.join([str(root), *filter(None, [os.environ.get("PYTHONPATH")])])
+        self.process = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=root,
+                                        env={**os.environ, "PYTHONPATH": path})
 
     def rate(self, script, flags, warmup, steps) -> float | None:
         """Updates/s of one run, or None when this checkout has no such script."""
@@ -330,8 +330,7 @@ def main():
             w.close()
 
     bounds, profiles, parts = {}, {}, {}
-    sys.path.insert(0, str(ROOT))
-    scripts = {name: load_script(ROOT, name) for name in {VARIANTS[v][0] for v in opts.variants}}
+    scripts = {name: importlib.import_module(f"cleanrl_alh.{name}") for name in {VARIANTS[v][0] for v in opts.variants}}
 
     def in_process(measure):
         """``measure(script, flags, runs_dir)`` of every case, in this process (CPU only)."""

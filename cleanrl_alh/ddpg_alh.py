@@ -1,7 +1,8 @@
 # DDPG augmented with hypotheses (ALH, "Augmenting Decision with Hypothesis in RL", ICML 2024),
 # in the style of CleanRL's ddpg_continuous_action.py. ALH-g: --hypothesis (default);
 # ALH-a: --adaptive; plain DDPG from the same code: --no-hypothesis.
-# Everything about hypotheses lives in alh_wrappers; everything about the agent lives here.
+# Everything about hypotheses lives in alh_wrappers, the run plumbing in cleanrl_alh/plumbing; the algorithm lives
+# here. `grep -n "# ALH"` lists every line that exists for hypotheses.
 import os
 import random
 import time
@@ -14,28 +15,18 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
-from cleanrl_alh.run_plumbing import (
-    ONLINE_RULES,
-    ReplayBuffer,
-    Run,
-    bias_scheme_kwargs,
-    check_env_spaces,
-    check_finite,
-    check_online_args,
-    evaluate_actor,
-    evaluate_model_file,
-    hypothesis_checkpoint,
-    hypothesis_input,
-    mini_batch_size,
-    non_negative,
-    obs_map,
-    positive,
-    run_command_line,
-    snapshot_envs,
-    training_device,
-    value_reader,
-)
+from alh_wrappers import HypothesisModel, HypothesisObservationWrapper, split_observation
+from cleanrl_alh.plumbing.checkpoints import hypothesis_checkpoint, resume_training, snapshot_envs
+from cleanrl_alh.plumbing.checks import check_model_evaluation, check_online_args, mini_batch_size
+from cleanrl_alh.plumbing.command_line import one_sentence_errors, parse_command_line
+from cleanrl_alh.plumbing.env_ids import bias_scheme_eval_options, bias_scheme_kwargs, check_env_spaces
+from cleanrl_alh.plumbing.eval_outputs import EvalOutputs
+from cleanrl_alh.plumbing.evaluation import ModelFile, evaluate_actor, training_device, value_reader
+from cleanrl_alh.plumbing.files import check_finite
+from cleanrl_alh.plumbing.obs_maps import fit_obs_normalization, hypothesis_input, obs_map
+from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
+from cleanrl_alh.plumbing.rules import ONLINE_RULES, non_negative, positive
+from cleanrl_alh.plumbing.run import Run
 
 
 @dataclass
@@ -45,8 +36,7 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """make cuDNN pick deterministic kernels (`torch.backends.cudnn.deterministic`); --no-torch-deterministic lets
-    it pick faster ones that may differ from run to run on a GPU (the CPU is deterministic either way)"""
+    """cuDNN's deterministic kernels; --no-torch-deterministic: faster ones on a GPU (the CPU is deterministic)"""
     cuda: bool = True
     """train on the GPU when one is available; --no-cuda: on the CPU"""
     track: bool = False
@@ -86,21 +76,14 @@ class Args:
     hidden_dim: int = 256
     """width of the two hidden layers of the actor and the critic (the authors' case study: 64)"""
     scale_bounded_obs: bool = False
-    """map each observation dimension whose Box has both bounds finite onto [-1, 1] before anything sees it
-    (replay buffer, actor, critic and, unless --hypothesis-input-scale says otherwise, the hypothesis
-    model); dimensions without them, all of MuJoCo's, pass unchanged. Saved evaluation states and value curves
-    stay in raw states. Off: the raw states of the authors (on MultiNormEnv, s in [0, 600])"""
+    """map each observation dimension whose Box has both bounds finite onto [-1, 1] for the buffer, the networks and
+    M; the others, all of MuJoCo's, pass unchanged. Off: the authors' raw states (MultiNormEnv: s in [0, 600])"""
     normalize_obs: bool = False
     """standardise each observation dimension by the mean and std of the random warm-up's states, fixed when
-    training starts (the replay buffer's states are standardised then, every later one as it arrives): the
-    replay buffer, the actor and critic and, unless --hypothesis-input-scale says otherwise, the hypothesis
-    model see them; with --scale-bounded-obs, of the scaled states. Checkpoints and model files hold the
-    statistics, and the run folder records them (obs_normalization.json)"""
+    training starts, for the buffer, the networks and M (with --scale-bounded-obs: of the scaled states)"""
     hypothesis_input_scale: Literal["same", "raw", "scaled"] = "same"
-    """the states the hypothesis model reads (its weak-model updates, localized hypotheses and the adaptive h'):
-    'same' as the actor and critic (raw, scaled or standardised), 'raw' the env's, or 'scaled' the
-    --scale-bounded-obs map of the env's, whatever the networks get (without --normalize-obs, dimensions without
-    both bounds finite, all of MuJoCo's, are the same either way)"""
+    """the states the hypothesis model reads: 'same' as the actor and critics, 'raw' the env's, or 'scaled' the
+    --scale-bounded-obs map of the env's, whatever the networks get (docs/usage.md)"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -153,11 +136,10 @@ class Args:
     checkpoint_frequency: int = 0
     """write a checkpoint to resume from every this many steps (0: never)"""
     resume: str | None = None
-    """continue training from this checkpoint, in the folder that holds it and with the checkpoint's flags; a flag
-    given beside it may change run control and outputs (--total-timesteps, --eval-episodes, --save-model, ...),
-    and an algorithm flag that differs from the checkpoint's is refused"""
-    evaluate_checkpoint: str | None = None
-    """only evaluate this saved model (--save-model) for --eval-episodes episodes, then exit"""
+    """continue training from this checkpoint, in its folder and with the checkpoint's flags (a flag given beside
+    it may change run control and outputs only)"""
+    evaluate_model: str | None = None
+    """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit"""
     runs_dir: str = "runs"
     """folder of the run folders"""
     torch_threads: int = 0
@@ -179,8 +161,8 @@ def check_args(args: Args) -> None:
     check_online_args(args, NUMERIC_RULES)
 
 
-def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
-             reset_hypothesis=True, scaling=None, hypothesis_input=None):
+def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,  # ALH: model
+             reset_hypothesis=True, scaling=None, hypothesis_input=None):  # ALH
     def thunk():
         kwargs = dict(env_kwargs or {})
         if capture_video and idx == 0:
@@ -192,8 +174,8 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
         env = gym.wrappers.RecordEpisodeStatistics(env)
         if model is not None:  # ALH: observations become [s, h'], h' adapting after every step
-            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis,
-                                               hypothesis_input=hypothesis_input)
+            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis,  # ALH
+                                               hypothesis_input=hypothesis_input)  # ALH
         env.action_space.seed(seed)
         return env
 
@@ -202,23 +184,23 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
 
 # ALGO LOGIC: initialize agent here:
 class QNetwork(nn.Module):
-    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):  # ALH: d_H
         super().__init__()
-        self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)
+        self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)  # ALH: [s, h, a]
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc3 = nn.Linear(hidden_dim, 1)
 
-    def forward(self, x, a, h=None):
-        x = torch.cat([x, a] if h is None else [x, h, a], 1)
+    def forward(self, x, a, h=None):  # ALH: h
+        x = torch.cat([x, a] if h is None else [x, h, a], 1)  # ALH
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
         return self.fc3(x)
 
 
 class Actor(nn.Module):
-    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256):
+    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256):  # ALH: d_H
         super().__init__()
-        self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)
+        self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)  # ALH: [s, h]
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc_mu = nn.Linear(hidden_dim, action_space.shape[0])
         # action rescaling
@@ -227,40 +209,45 @@ class Actor(nn.Module):
         self.register_buffer("action_bias", torch.tensor((action_space.high + action_space.low) / 2.0,
                                                          dtype=torch.float32))
 
-    def forward(self, x, h=None):
-        x = x if h is None else torch.cat([x, h], 1)
+    def forward(self, x, h=None):  # ALH: h
+        x = x if h is None else torch.cat([x, h], 1)  # ALH
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
         x = torch.tanh(self.fc_mu(x))
         return x * self.action_scale + self.action_bias
 
 
-def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None, hypothesis_input=None):
-    """Deterministic episodes from a fresh env, as run_plumbing.evaluate_actor: returns
+def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None,  # ALH: model
+             hypothesis_input=None):  # ALH
+    """Deterministic episodes from a fresh env whose h' starts at the live h_0 in every episode (in the first only
+    with --authors-rollout) and adapts unless --no-adaptation (plumbing.evaluation.evaluate_actor): returns
     (returns, episodes, last h')."""
-    return evaluate_actor(make_env, actor, model, args, device, eval_seed, capture_states, scaling, hypothesis_input)
+    env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,  # ALH: model, adaptation
+                   reset_hypothesis=not args.authors_rollout, scaling=scaling, hypothesis_input=hypothesis_input)()
+    return evaluate_actor(env, actor, device, args.eval_episodes, eval_seed, bias_scheme_eval_options(args.bias_scheme),
+                          capture_states, scaling)
 
 
-def critic_values(qf, h, device, scaling=None):
-    """Q(s, a, h) of numpy raw states and actions, as run_plumbing.value_reader: what the value curve reads."""
-    return value_reader(qf, h, device, scaling)
+def critic_values(qf, h, device, scaling=None):  # ALH: h
+    """Q(s, a, h) of numpy raw states and actions (plumbing.evaluation.value_reader): what the value curve reads."""
+    return value_reader(qf, h, device, scaling)  # ALH
 
 
 def build_agent(args, obs_dim, action_space, device):
-    h_dim = args.hypothesis_dim if args.hypothesis else 0
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)
-    qf1 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
+    h_dim = args.hypothesis_dim if args.hypothesis else 0  # ALH
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH: h's width
+    qf1 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)  # ALH: h's width
     return actor, qf1
 
 
 def main(args: Args):
     check_args(args)
-    env_kwargs = bias_scheme_kwargs(args)
+    env_kwargs = bias_scheme_kwargs(args.bias_scheme)
     obs_space, action_space = check_env_spaces(args.env_id, env_kwargs, "DDPG")
     run = Run(args, "ddpg_alh", name=f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}")
+    outputs = EvalOutputs(run.dir, args.save_eval_states, args.save_value_curves, run.checkpoint)
     obs_dim, scaling = obs_space.shape[0], obs_map(obs_space, args.scale_bounded_obs, args.normalize_obs)
-    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale,
-                                 scaling)
+    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale, scaling)  # ALH
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -269,23 +256,23 @@ def main(args: Args):
     torch.backends.cudnn.deterministic = args.torch_deterministic
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = training_device(args)
+    device = training_device(args.cuda)
     fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
 
     # ALH: the hypothesis model (encoder M, denoiser phi, global hypothesis h_0) with its two optimisers
-    model = None
-    if args.hypothesis:
-        model = HypothesisModel(obs_dim, action_space.shape[0],
-                                hypothesis_dim=args.hypothesis_dim, hidden_dim=args.hypothesis_hidden_dim,
-                                learning_rate=args.hypothesis_learning_rate, h0_learning_rate=args.h0_learning_rate,
-                                sigma=args.sigma, noise_scale=args.hypothesis_noise_scale,
-                                distance=args.hypothesis_distance, fused=fused).to(device)
+    model = None  # ALH
+    if args.hypothesis:  # ALH
+        model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
+                                hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
+                                h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
+                                noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
+                                fused=fused).to(device)
 
     # env setup: SAME_STEP autoreset, so that every step is one real transition and the true final
     # observation of an episode arrives in infos["final_obs"].
     envs = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,
-                  scaling=scaling, hypothesis_input=hyp_input)],
+        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,  # ALH
+                  scaling=scaling, hypothesis_input=hyp_input)],  # ALH
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
     action_low, action_high = envs.single_action_space.low, envs.single_action_space.high
@@ -296,24 +283,23 @@ def main(args: Args):
     qf1_target.load_state_dict(qf1.state_dict())
     critic_params = list(qf1.parameters())
     actor_params = list(actor.parameters())
-    if model is not None and not args.detach:
-        # no-detach ablation: actor and critic losses also train the encoder M.
-        critic_params += list(model.encoder.parameters())
-        actor_params += list(model.encoder.parameters())
+    if model is not None and not args.detach:  # ALH: no-detach ablation: actor and critic losses also train M
+        critic_params += list(model.encoder.parameters())  # ALH
+        actor_params += list(model.encoder.parameters())  # ALH
     q_optimizer = torch.optim.Adam(critic_params, lr=args.learning_rate, fused=fused)
     actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=fused)
     online = list(qf1.parameters()) + list(actor.parameters())
     targets = list(qf1_target.parameters()) + list(target_actor.parameters())
 
     rb = ReplayBuffer(args.buffer_size, obs_dim, action_space.shape[0], device)
-    b_mini = mini_batch_size(args)
+    b_mini = mini_batch_size(args.batch_size, args.mini_batch_size)  # ALH
 
     if run.checkpoint is not None:
         saved = run.checkpoint
         for net, key in [(actor, "actor"), (qf1, "qf1"), (target_actor, "target_actor"), (qf1_target, "qf1_target"),
                          (q_optimizer, "q_optimizer"), (actor_optimizer, "actor_optimizer")]:
             net.load_state_dict(saved[key])
-        envs, obs = run.resume_training(envs, rb, model, device, scaling, hyp_input)
+        envs, obs = resume_training(saved, envs, rb, model, device, scaling, hyp_input)  # ALH: model, hyp_input
     else:
         # TRY NOT TO MODIFY: start the game
         obs, _ = envs.reset(seed=args.seed)
@@ -322,17 +308,18 @@ def main(args: Args):
         """What the model file holds: every network and the last evaluation's h'."""
         state = {"actor": actor.state_dict(), "qf1": qf1.state_dict(),
                  "target_actor": target_actor.state_dict(), "qf1_target": qf1_target.state_dict(),
-                 "last_eval_h": run.last_eval_h}
-        if model is not None:
-            state["hypothesis_model"] = model.state_dict()
+                 "last_eval_h": outputs.last_h}  # ALH: the last evaluation's h'
+        if model is not None:  # ALH
+            state["hypothesis_model"] = model.state_dict()  # ALH
         if args.normalize_obs:
             state["obs_normalization"] = scaling.state_dict()
         return state
 
-    losses, hyp_losses = {}, {}
+    losses, hyp_losses = {}, {}  # ALH: hyp_losses
     for global_step in run.steps():
         if args.normalize_obs and global_step == args.learning_starts:  # fixed from here on: the warm-up's statistics
-            obs = run.fit_obs_normalization(scaling, rb, obs)
+            obs = fit_obs_normalization(scaling, rb, obs, run.dir, run.say)
+        s_obs, h_obs = split_observation(obs, obs_dim)  # ALH: [s, h'] (h' empty without hypotheses)
         # ALGO LOGIC: put action logic here
         if global_step < args.learning_starts:
             if args.bias_scheme:
@@ -341,18 +328,16 @@ def main(args: Args):
                 actions = np.array([envs.single_action_space.sample() for _ in range(envs.num_envs)])
         else:
             with torch.no_grad():
-                o = torch.as_tensor(obs, dtype=torch.float32, device=device)
-                h = None
-                if model is not None:
-                    # ALH: ALH-a acts on the adaptive h' of the observation; ALH-g on the live h_0, or with
-                    # --authors-rollout on the stale h' that the last evaluation left.
-                    if args.adaptive:
-                        h = o[:, obs_dim:]
-                    elif args.authors_rollout and run.last_eval_h is not None:
-                        h = run.last_eval_h.to(device).expand(len(o), -1)
-                    else:
-                        h = model.h0.detach().expand(len(o), -1)
-                actions = actor(o[:, :obs_dim], h)
+                h = None  # ALH
+                if model is not None:  # ALH: ALH-a acts on the adaptive h' of the observation; ALH-g on the live
+                    # h_0, or with --authors-rollout on the stale h' that the last evaluation left.
+                    if args.adaptive:  # ALH
+                        h = torch.as_tensor(h_obs, dtype=torch.float32, device=device)  # ALH
+                    elif args.authors_rollout and outputs.last_h is not None:  # ALH
+                        h = outputs.last_h.to(device).expand(len(obs), -1)  # ALH
+                    else:  # ALH
+                        h = model.h0.detach().expand(len(obs), -1)  # ALH
+                actions = actor(torch.as_tensor(s_obs, dtype=torch.float32, device=device), h)  # ALH: h
                 if not args.bias_scheme:
                     actions += torch.normal(0, actor.action_scale * args.exploration_noise)
                 actions = actions.cpu().numpy().clip(action_low, action_high)
@@ -366,29 +351,30 @@ def main(args: Args):
         for i in np.flatnonzero(infos.get("_final_obs", [])):
             real_next_obs[i] = infos["final_obs"][i]
         dones = terminations | truncations if args.truncation_as_terminal else terminations
-        rb.add(obs=obs[:, :obs_dim], next_obs=real_next_obs[:, :obs_dim], actions=actions, rewards=rewards,
-               dones=dones)
+        rb.add(obs=s_obs, next_obs=split_observation(real_next_obs, obs_dim)[0], actions=actions,  # ALH: s of [s, h']
+               rewards=rewards, dones=dones)
         obs = next_obs
 
         # ALGO LOGIC: training.
         if global_step >= args.learning_starts:
             data = rb.sample(args.batch_size)
             s, a, r = data["obs"], data["actions"], data["rewards"]
-            h = None
+            h = None  # ALH
             if model is not None:  # ALH: the weak-model step, then one localized h per sample
-                s_m = s if hyp_input is None else hyp_input(s)  # the states M reads (--hypothesis-input-scale)
-                if global_step % args.delta_mem == 0:
-                    hyp_losses = model.weak_model_update(s_m, a, r)
-                indices = model.localization_indices(args.batch_size, b_mini)
-                h = model.localized(s_m, a, r, b_mini, indices, detach=args.detach, localization=args.localization)
+                s_m = s if hyp_input is None else hyp_input(s)  # ALH: the states M reads (--hypothesis-input-scale)
+                if global_step % args.delta_mem == 0:  # ALH
+                    hyp_losses = model.weak_model_update(s_m, a, r)  # ALH
+                indices = model.localization_indices(args.batch_size, b_mini)  # ALH
+                h = model.localized(s_m, a, r, b_mini, indices, detach=args.detach,  # ALH
+                                    localization=args.localization)  # ALH
             with torch.no_grad():
-                h_next = None if h is None else h.detach()  # the same h'_i serves s_i and s'_i
+                h_next = None if h is None else h.detach()  # ALH: the same h'_i serves s_i and s'_i
                 # DDPG: the target action is the target actor's, with no target policy smoothing noise
-                next_state_actions = target_actor(data["next_obs"], h_next)
-                qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h_next)
+                next_state_actions = target_actor(data["next_obs"], h_next)  # ALH: h
+                qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h_next)  # ALH: h
                 next_q_value = r + (1 - data["dones"]) * args.gamma * qf1_next_target
 
-            qf1_a_values = qf1(s, a, h)
+            qf1_a_values = qf1(s, a, h)  # ALH: h
             qf1_loss = F.mse_loss(qf1_a_values, next_q_value)
 
             # optimize the model
@@ -397,12 +383,12 @@ def main(args: Args):
             q_optimizer.step()
 
             if global_step % args.policy_frequency == 0:
-                if model is not None and not args.detach:
-                    # the critic step changed M in place: rebuild h' (same multisets) for the actor
-                    h = model.localized(s_m, a, r, b_mini, indices, detach=False, localization=args.localization)
+                if model is not None and not args.detach:  # ALH: the critic step changed M in place:
+                    # rebuild h' (same multisets) for the actor
+                    h = model.localized(s_m, a, r, b_mini, indices, detach=False, localization=args.localization)  # ALH
                 # the actor step needs no gradient for the critic's weights: skip computing it
                 qf1.requires_grad_(False)
-                actor_loss = -qf1(s, actor(s, h), h).mean()
+                actor_loss = -qf1(s, actor(s, h), h).mean()  # ALH: h
                 actor_optimizer.zero_grad()
                 actor_loss.backward()
                 actor_optimizer.step()
@@ -415,40 +401,44 @@ def main(args: Args):
 
             losses["qf1_loss"] = qf1_loss.detach()
             if (global_step + 1) % args.log_frequency == 0:
-                check_finite({**losses, **hyp_losses}, global_step, run.dir)
+                check_finite({**losses, **hyp_losses}, global_step, run.dir)  # ALH: hyp_losses
                 run.writer.add_scalar("losses/qf1_values", qf1_a_values.mean().item(), global_step)
-                for name, value in losses.items():
-                    run.writer.add_scalar(f"losses/{name}", value.item(), global_step)
-                for name, value in hyp_losses.items():
-                    run.writer.add_scalar(f"hypothesis/{name}", value.item(), global_step)
+                run.log_losses(losses, global_step)
+                run.log_losses(hyp_losses, global_step, "hypothesis")  # ALH
 
         if run.evaluation_due(global_step):
             step = global_step + 1
-            run.record_evaluation(step, *evaluate(actor, model, args, device, args.seed + 100_000 + step,
-                                                  args.save_eval_states, scaling, hyp_input),
-                                  value_of=lambda h: critic_values(qf1, h, device, scaling))
+            returns, episodes, last_h = evaluate(actor, model, args, device, args.seed + 100_000 + step,  # ALH: model
+                                                 args.save_eval_states, scaling, hyp_input)  # ALH: hyp_input
+            run.record_evaluation(step, returns)
+            outputs.record(step, episodes, last_h, lambda h: critic_values(qf1, h, device, scaling))  # ALH: h'
 
         if run.checkpoint_due(global_step):
-            run.save_checkpoint(global_step + 1, {**networks(), **hypothesis_checkpoint(model),
+            run.save_checkpoint(global_step + 1, {**networks(), **outputs.state_dict(),
+                                                  **hypothesis_checkpoint(model),  # ALH
                                                   "q_optimizer": q_optimizer.state_dict(),
                                                   "actor_optimizer": actor_optimizer.state_dict(),
                                                   "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs),
-                                                  "obs": obs}, device, losses={**losses, **hyp_losses})
+                                                  "obs": obs}, device, losses={**losses, **hyp_losses})  # ALH
 
     run.finish(networks())
     envs.close()
     return run.eval_rows
 
 
-def evaluate_checkpoint(args: Args):
-    """Load a saved model (tensors only, weights_only=True) and report mean and std return over --eval-episodes."""
+def evaluate_model(args: Args):
+    """--evaluate-model: the model file's actor (tensors only, weights_only=True), rebuilt from the file's own flags,
+    over --eval-episodes; prints and returns the returns."""
+    check_model_evaluation(args)
     check_args(args)
-
-    def build_actor(saved, obs_dim, action_space, device):
-        return build_agent(saved, obs_dim, action_space, device)[0]
-
-    return evaluate_model_file(args, Args, "ddpg_alh", "DDPG", build_actor, evaluate)
+    file = ModelFile(args, Args, "ddpg_alh", "DDPG")
+    actor = build_agent(file.args, file.obs_dim, file.action_space, file.device)[0]
+    file.load(actor)
+    return file.report(evaluate(actor, file.model, file.args, file.device, args.seed + 200_000, scaling=file.scaling,
+                                hypothesis_input=file.hypothesis_input)[0])  # ALH: M and the states it reads
 
 
 if __name__ == "__main__":
-    run_command_line(Args, "ddpg_alh", main, evaluate_checkpoint)  # --resume PATH alone: the checkpoint's flags
+    with one_sentence_errors("ddpg_alh"):
+        args = parse_command_line(Args, "ddpg_alh")  # --resume PATH alone: the checkpoint's flags
+        (evaluate_model if args.evaluate_model else main)(args)

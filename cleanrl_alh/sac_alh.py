@@ -1,7 +1,8 @@
 # SAC augmented with hypotheses (ALH, "Augmenting Decision with Hypothesis in RL", ICML 2024, applied here to
 # SAC, which the paper does not cover: docs/sac.md lists the choices), in the style of CleanRL's
 # sac_continuous_action.py. ALH-g: --hypothesis (default); ALH-a: --adaptive; plain SAC from the same code:
-# --no-hypothesis. Everything about hypotheses lives in alh_wrappers; everything about the agent lives here.
+# --no-hypothesis. Everything about hypotheses lives in alh_wrappers, the run plumbing in cleanrl_alh/plumbing; the
+# algorithm lives here. `grep -n "# ALH"` lists every line that exists for hypotheses.
 import math
 import os
 import random
@@ -15,29 +16,19 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
-from cleanrl_alh.run_plumbing import (
-    ONLINE_RULES,
-    ConfigError,
-    ReplayBuffer,
-    Run,
-    bias_scheme_kwargs,
-    check_env_spaces,
-    check_finite,
-    check_online_args,
-    evaluate_actor,
-    evaluate_model_file,
-    finite_non_negative,
-    hypothesis_checkpoint,
-    hypothesis_input,
-    mini_batch_size,
-    obs_map,
-    positive,
-    run_command_line,
-    snapshot_envs,
-    training_device,
-    value_reader,
-)
+from alh_wrappers import HypothesisModel, HypothesisObservationWrapper, split_observation
+from cleanrl_alh.plumbing.checkpoints import hypothesis_checkpoint, resume_training, snapshot_envs
+from cleanrl_alh.plumbing.checks import check_model_evaluation, check_online_args, mini_batch_size
+from cleanrl_alh.plumbing.command_line import one_sentence_errors, parse_command_line
+from cleanrl_alh.plumbing.env_ids import bias_scheme_eval_options, bias_scheme_kwargs, check_env_spaces
+from cleanrl_alh.plumbing.errors import ConfigError
+from cleanrl_alh.plumbing.eval_outputs import EvalOutputs
+from cleanrl_alh.plumbing.evaluation import ModelFile, evaluate_actor, training_device, value_reader
+from cleanrl_alh.plumbing.files import check_finite
+from cleanrl_alh.plumbing.obs_maps import fit_obs_normalization, hypothesis_input, obs_map
+from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
+from cleanrl_alh.plumbing.rules import ONLINE_RULES, non_negative, positive
+from cleanrl_alh.plumbing.run import Run
 
 
 @dataclass
@@ -47,8 +38,7 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """make cuDNN pick deterministic kernels (`torch.backends.cudnn.deterministic`); --no-torch-deterministic lets
-    it pick faster ones that may differ from run to run on a GPU (the CPU is deterministic either way)"""
+    """cuDNN's deterministic kernels; --no-torch-deterministic: faster ones on a GPU (the CPU is deterministic)"""
     cuda: bool = True
     """train on the GPU when one is available; --no-cuda: on the CPU"""
     track: bool = False
@@ -101,15 +91,10 @@ class Args:
     stay in raw states. Off: raw states, as CleanRL's SAC (why on by default: docs/design.md)"""
     normalize_obs: bool = False
     """standardise each observation dimension by the mean and std of the random warm-up's states, fixed when
-    training starts (the replay buffer's states are standardised then, every later one as it arrives): the
-    replay buffer, the actor and soft Q networks and, unless --hypothesis-input-scale says otherwise, the hypothesis
-    model see them; with --scale-bounded-obs, of the scaled states. Checkpoints and model files hold the
-    statistics, and the run folder records them (obs_normalization.json)"""
+    training starts, for the buffer, the networks and M (with --scale-bounded-obs: of the scaled states)"""
     hypothesis_input_scale: Literal["same", "raw", "scaled"] = "same"
-    """the states the hypothesis model reads (its weak-model updates, localized hypotheses and the adaptive h'):
-    'same' as the actor and soft Q networks (raw, scaled or standardised), 'raw' the env's, or 'scaled' the
-    --scale-bounded-obs map of the env's, whatever the networks get (without --normalize-obs, dimensions without
-    both bounds finite, all of MuJoCo's, are the same either way)"""
+    """the states the hypothesis model reads: 'same' as the actor and critics, 'raw' the env's, or 'scaled' the
+    --scale-bounded-obs map of the env's, whatever the networks get (docs/usage.md)"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -163,11 +148,10 @@ class Args:
     checkpoint_frequency: int = 0
     """write a checkpoint to resume from every this many steps (0: never)"""
     resume: str | None = None
-    """continue training from this checkpoint, in the folder that holds it and with the checkpoint's flags; a flag
-    given beside it may change run control and outputs (--total-timesteps, --eval-episodes, --save-model, ...),
-    and an algorithm flag that differs from the checkpoint's is refused"""
-    evaluate_checkpoint: str | None = None
-    """only evaluate this saved model (--save-model) for --eval-episodes episodes, then exit"""
+    """continue training from this checkpoint, in its folder and with the checkpoint's flags (a flag given beside
+    it may change run control and outputs only)"""
+    evaluate_model: str | None = None
+    """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit"""
     runs_dir: str = "runs"
     """folder of the run folders"""
     torch_threads: int = 0
@@ -183,7 +167,7 @@ NUMERIC_RULES = {
     "q_lr": (positive, "positive"),
     "policy_frequency": (positive, "positive"),
     "target_network_frequency": (positive, "positive"),
-    "alpha": (finite_non_negative, "a finite non-negative number"),
+    "alpha": (non_negative, "a finite non-negative number"),
 }
 
 
@@ -194,8 +178,8 @@ def check_args(args: Args) -> None:
                           f"starting from 1; pass --no-autotune as well to fix alpha at {args.alpha}.")
 
 
-def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
-             reset_hypothesis=True, scaling=None, hypothesis_input=None):
+def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,  # ALH: model
+             reset_hypothesis=True, scaling=None, hypothesis_input=None):  # ALH
     def thunk():
         kwargs = dict(env_kwargs or {})
         if capture_video and idx == 0:
@@ -207,8 +191,8 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
         env = gym.wrappers.RecordEpisodeStatistics(env)
         if model is not None:  # ALH: observations become [s, h'], h' adapting after every step
-            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis,
-                                               hypothesis_input=hypothesis_input)
+            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis,  # ALH
+                                               hypothesis_input=hypothesis_input)  # ALH
         env.action_space.seed(seed)
         return env
 
@@ -217,14 +201,14 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
 
 # ALGO LOGIC: initialize agent here:
 class SoftQNetwork(nn.Module):
-    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):  # ALH: d_H
         super().__init__()
-        self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)
+        self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)  # ALH: [s, h, a]
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc3 = nn.Linear(hidden_dim, 1)
 
-    def forward(self, x, a, h=None):
-        x = torch.cat([x, a] if h is None else [x, h, a], 1)
+    def forward(self, x, a, h=None):  # ALH: h
+        x = torch.cat([x, a] if h is None else [x, h, a], 1)  # ALH
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
         return self.fc3(x)
@@ -236,9 +220,9 @@ LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 
 
 class Actor(nn.Module):
-    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256):
+    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256):  # ALH: d_H
         super().__init__()
-        self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)
+        self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)  # ALH: [s, h]
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc_mean = nn.Linear(hidden_dim, action_space.shape[0])
         self.fc_logstd = nn.Linear(hidden_dim, action_space.shape[0])
@@ -248,8 +232,8 @@ class Actor(nn.Module):
         self.register_buffer("action_bias", torch.tensor((action_space.high + action_space.low) / 2.0,
                                                          dtype=torch.float32))
 
-    def forward(self, x, h=None):
-        x = x if h is None else torch.cat([x, h], 1)
+    def forward(self, x, h=None):  # ALH: h
+        x = x if h is None else torch.cat([x, h], 1)  # ALH
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
         mean = self.fc_mean(x)
@@ -257,9 +241,9 @@ class Actor(nn.Module):
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (log_std + 1)  # From SpinUp / Denis Yarats
         return mean, log_std
 
-    def get_action(self, x, h=None):
+    def get_action(self, x, h=None):  # ALH: h
         """A reparameterised sample of the tanh-squashed Gaussian policy and its log-probability."""
-        mean, log_std = self(x, h)
+        mean, log_std = self(x, h)  # ALH
         noise = torch.randn_like(mean)
         x_t = mean + log_std.exp() * noise  # for reparameterization trick (mean + std * N(0,1))
         y_t = torch.tanh(x_t)
@@ -271,66 +255,71 @@ class Actor(nn.Module):
         log_prob = log_prob - torch.log(self.action_scale * (1 - y_t.pow(2)) + 1e-6)
         return action, log_prob.sum(1, keepdim=True)
 
-    def deterministic_action(self, x, h=None):
+    def deterministic_action(self, x, h=None):  # ALH: h
         """tanh of the mean, rescaled: the evaluation action (it draws no random numbers)."""
-        mean, _ = self(x, h)
+        mean, _ = self(x, h)  # ALH
         return torch.tanh(mean) * self.action_scale + self.action_bias
 
 
-def soft_q_target(data, h, actor, qf1_target, qf2_target, alpha, gamma):
+def soft_q_target(data, h, actor, qf1_target, qf2_target, alpha, gamma):  # ALH: h
     """r + (1 - d) gamma (min Q_targ(s', a') - alpha log pi(a'|s')) with a' ~ pi(.|s'); ``h``, the hypotheses
     of the batch's samples, serves s' as it serves s."""
     with torch.no_grad():
-        next_state_actions, next_state_log_pi = actor.get_action(data["next_obs"], h)
-        qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h)
-        qf2_next_target = qf2_target(data["next_obs"], next_state_actions, h)
+        next_state_actions, next_state_log_pi = actor.get_action(data["next_obs"], h)  # ALH: h
+        qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h)  # ALH: h
+        qf2_next_target = qf2_target(data["next_obs"], next_state_actions, h)  # ALH: h
         min_qf_next_target = torch.min(qf1_next_target, qf2_next_target) - alpha * next_state_log_pi
         return data["rewards"] + (1 - data["dones"]) * gamma * min_qf_next_target
 
 
-def policy_loss(actor, qf1, qf2, s, h, alpha):
+def policy_loss(actor, qf1, qf2, s, h, alpha):  # ALH: h
     """mean(alpha log pi(a|s) - min(Q1, Q2)(s, a)) with a ~ pi(.|s), reparameterised."""
-    pi, log_pi = actor.get_action(s, h)
-    min_qf_pi = torch.min(qf1(s, pi, h), qf2(s, pi, h))
+    pi, log_pi = actor.get_action(s, h)  # ALH: h
+    min_qf_pi = torch.min(qf1(s, pi, h), qf2(s, pi, h))  # ALH: h
     return ((alpha * log_pi) - min_qf_pi).mean()
 
 
-def temperature_loss(actor, log_alpha, s, h, target_entropy):
+def temperature_loss(actor, log_alpha, s, h, target_entropy):  # ALH: h
     """mean(-alpha (log pi(a|s) + target entropy)) with a fresh a ~ pi(.|s); only log_alpha gets a gradient."""
     with torch.no_grad():
-        _, log_pi = actor.get_action(s, h)
+        _, log_pi = actor.get_action(s, h)  # ALH: h
     return (-log_alpha.exp() * (log_pi + target_entropy)).mean()
 
 
-def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None, hypothesis_input=None):
-    """Deterministic episodes (tanh of the policy's mean) from a fresh env, as run_plumbing.evaluate_actor: returns
-    (returns, episodes, last h')."""
-    return evaluate_actor(make_env, actor, model, args, device, eval_seed, capture_states, scaling, hypothesis_input,
-                          act=actor.deterministic_action, clip=False)
+def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None,  # ALH: model
+             hypothesis_input=None):  # ALH
+    """Deterministic episodes (tanh of the policy's mean) from a fresh env whose h' starts at the live h_0 in every
+    episode (in the first only with --authors-rollout) and adapts unless --no-adaptation
+    (plumbing.evaluation.evaluate_actor): returns (returns, episodes, last h')."""
+    env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,  # ALH: model, adaptation
+                   reset_hypothesis=not args.authors_rollout, scaling=scaling, hypothesis_input=hypothesis_input)()
+    return evaluate_actor(env, actor, device, args.eval_episodes, eval_seed, bias_scheme_eval_options(args.bias_scheme),
+                          capture_states, scaling, act=actor.deterministic_action, clip=False)
 
 
-def twin_q_min(qf1, qf2, h, device, scaling=None):
-    """min(Q1, Q2)(s, a, h) of numpy raw states and actions (run_plumbing.value_reader): what value curves read."""
-    return value_reader(lambda s, a, hs: torch.min(qf1(s, a, hs), qf2(s, a, hs)), h, device, scaling)
+def twin_q_min(qf1, qf2, h, device, scaling=None):  # ALH: h
+    """min(Q1, Q2)(s, a, h) of numpy raw states and actions (plumbing.evaluation.value_reader): what value curves
+    read."""
+    return value_reader(lambda s, a, hs: torch.min(qf1(s, a, hs), qf2(s, a, hs)), h, device, scaling)  # ALH
 
 
 def build_agent(args, obs_dim, action_space, device):
     """The actor and the two soft Q networks for states of ``obs_dim`` entries (without h')."""
-    h_dim = args.hypothesis_dim if args.hypothesis else 0
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)
-    qf1 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
-    qf2 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
+    h_dim = args.hypothesis_dim if args.hypothesis else 0  # ALH
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH: h's width
+    qf1 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)  # ALH: h's width
+    qf2 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)  # ALH: h's width
     return actor, qf1, qf2
 
 
 def main(args: Args):
     check_args(args)
-    env_kwargs = bias_scheme_kwargs(args)
+    env_kwargs = bias_scheme_kwargs(args.bias_scheme)
     obs_space, action_space = check_env_spaces(args.env_id, env_kwargs, "SAC")
     run = Run(args, "sac_alh", name=f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}")
+    outputs = EvalOutputs(run.dir, args.save_eval_states, args.save_value_curves, run.checkpoint)
     obs_dim, scaling = obs_space.shape[0], obs_map(obs_space, args.scale_bounded_obs, args.normalize_obs)
-    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale,
-                                 scaling)
+    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale, scaling)  # ALH
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -339,23 +328,23 @@ def main(args: Args):
     torch.backends.cudnn.deterministic = args.torch_deterministic
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = training_device(args)
+    device = training_device(args.cuda)
     fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
 
     # ALH: the hypothesis model (encoder M, denoiser phi, global hypothesis h_0) with its two optimisers
-    model = None
-    if args.hypothesis:
-        model = HypothesisModel(obs_dim, action_space.shape[0],
-                                hypothesis_dim=args.hypothesis_dim, hidden_dim=args.hypothesis_hidden_dim,
-                                learning_rate=args.hypothesis_learning_rate, h0_learning_rate=args.h0_learning_rate,
-                                sigma=args.sigma, noise_scale=args.hypothesis_noise_scale,
-                                distance=args.hypothesis_distance, fused=fused).to(device)
+    model = None  # ALH
+    if args.hypothesis:  # ALH
+        model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
+                                hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
+                                h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
+                                noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
+                                fused=fused).to(device)
 
     # env setup: SAME_STEP autoreset, so that every step is one real transition and the true final
     # observation of an episode arrives in infos["final_obs"].
     envs = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,
-                  scaling=scaling, hypothesis_input=hyp_input)],
+        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,  # ALH
+                  scaling=scaling, hypothesis_input=hyp_input)],  # ALH
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
 
@@ -365,10 +354,9 @@ def main(args: Args):
     qf2_target.load_state_dict(qf2.state_dict())
     critic_params = list(qf1.parameters()) + list(qf2.parameters())
     actor_params = list(actor.parameters())
-    if model is not None and not args.detach:
-        # no-detach ablation: actor and critic losses also train the encoder M.
-        critic_params += list(model.encoder.parameters())
-        actor_params += list(model.encoder.parameters())
+    if model is not None and not args.detach:  # ALH: no-detach ablation: actor and critic losses also train M
+        critic_params += list(model.encoder.parameters())  # ALH
+        actor_params += list(model.encoder.parameters())  # ALH
     q_optimizer = torch.optim.Adam(critic_params, lr=args.q_lr, fused=fused)
     actor_optimizer = torch.optim.Adam(actor_params, lr=args.policy_lr, fused=fused)
     online = list(qf1.parameters()) + list(qf2.parameters())
@@ -385,7 +373,7 @@ def main(args: Args):
         alpha = torch.full((1,), args.alpha, device=device)
 
     rb = ReplayBuffer(args.buffer_size, obs_dim, action_space.shape[0], device)
-    b_mini = mini_batch_size(args)
+    b_mini = mini_batch_size(args.batch_size, args.mini_batch_size)  # ALH
 
     if run.checkpoint is not None:
         saved = run.checkpoint
@@ -398,7 +386,7 @@ def main(args: Args):
                 log_alpha.copy_(saved["log_alpha"])
             a_optimizer.load_state_dict(saved["a_optimizer"])
             alpha = log_alpha.detach().exp()
-        envs, obs = run.resume_training(envs, rb, model, device, scaling, hyp_input)
+        envs, obs = resume_training(saved, envs, rb, model, device, scaling, hyp_input)  # ALH: model, hyp_input
     else:
         # TRY NOT TO MODIFY: start the game
         obs, _ = envs.reset(seed=args.seed)
@@ -407,19 +395,20 @@ def main(args: Args):
         """What the model file holds: every network and the last evaluation's h'."""
         state = {"actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
                  "qf1_target": qf1_target.state_dict(), "qf2_target": qf2_target.state_dict(),
-                 "last_eval_h": run.last_eval_h}
+                 "last_eval_h": outputs.last_h}  # ALH: the last evaluation's h'
         if args.autotune:
             state["log_alpha"] = log_alpha.detach().cpu()
-        if model is not None:
-            state["hypothesis_model"] = model.state_dict()
+        if model is not None:  # ALH
+            state["hypothesis_model"] = model.state_dict()  # ALH
         if args.normalize_obs:
             state["obs_normalization"] = scaling.state_dict()
         return state
 
-    losses, hyp_losses = {}, {}
+    losses, hyp_losses = {}, {}  # ALH: hyp_losses
     for global_step in run.steps():
         if args.normalize_obs and global_step == args.learning_starts:  # fixed from here on: the warm-up's statistics
-            obs = run.fit_obs_normalization(scaling, rb, obs)
+            obs = fit_obs_normalization(scaling, rb, obs, run.dir, run.say)
+        s_obs, h_obs = split_observation(obs, obs_dim)  # ALH: [s, h'] (h' empty without hypotheses)
         # ALGO LOGIC: put action logic here
         if global_step < args.learning_starts:
             if args.bias_scheme:
@@ -430,18 +419,16 @@ def main(args: Args):
             # Sampled from the policy, also under the bias scheme: SAC's exploration is its policy's entropy,
             # and there is no separate exploration noise to switch off as TD3 does.
             with torch.no_grad():
-                o = torch.as_tensor(obs, dtype=torch.float32, device=device)
-                h = None
-                if model is not None:
-                    # ALH: ALH-a acts on the adaptive h' of the observation; ALH-g on the live h_0, or with
-                    # --authors-rollout on the stale h' that the last evaluation left.
-                    if args.adaptive:
-                        h = o[:, obs_dim:]
-                    elif args.authors_rollout and run.last_eval_h is not None:
-                        h = run.last_eval_h.to(device).expand(len(o), -1)
-                    else:
-                        h = model.h0.detach().expand(len(o), -1)
-                actions, _ = actor.get_action(o[:, :obs_dim], h)
+                h = None  # ALH
+                if model is not None:  # ALH: ALH-a acts on the adaptive h' of the observation; ALH-g on the live
+                    # h_0, or with --authors-rollout on the stale h' that the last evaluation left.
+                    if args.adaptive:  # ALH
+                        h = torch.as_tensor(h_obs, dtype=torch.float32, device=device)  # ALH
+                    elif args.authors_rollout and outputs.last_h is not None:  # ALH
+                        h = outputs.last_h.to(device).expand(len(obs), -1)  # ALH
+                    else:  # ALH
+                        h = model.h0.detach().expand(len(obs), -1)  # ALH
+                actions, _ = actor.get_action(torch.as_tensor(s_obs, dtype=torch.float32, device=device), h)  # ALH
                 actions = actions.cpu().numpy()
 
         # TRY NOT TO MODIFY: execute the game and log data.
@@ -453,27 +440,28 @@ def main(args: Args):
         for i in np.flatnonzero(infos.get("_final_obs", [])):
             real_next_obs[i] = infos["final_obs"][i]
         dones = terminations | truncations if args.truncation_as_terminal else terminations
-        rb.add(obs=obs[:, :obs_dim], next_obs=real_next_obs[:, :obs_dim], actions=actions, rewards=rewards,
-               dones=dones)
+        rb.add(obs=s_obs, next_obs=split_observation(real_next_obs, obs_dim)[0], actions=actions,  # ALH: s of [s, h']
+               rewards=rewards, dones=dones)
         obs = next_obs
 
         # ALGO LOGIC: training.
         if global_step >= args.learning_starts:
             data = rb.sample(args.batch_size)
             s, a, r = data["obs"], data["actions"], data["rewards"]
-            h = None
+            h = None  # ALH
             if model is not None:  # ALH: the weak-model step, then one localized h per sample
-                s_m = s if hyp_input is None else hyp_input(s)  # the states M reads (--hypothesis-input-scale)
-                if global_step % args.delta_mem == 0:
-                    hyp_losses = model.weak_model_update(s_m, a, r)
-                indices = model.localization_indices(args.batch_size, b_mini)
-                h = model.localized(s_m, a, r, b_mini, indices, detach=args.detach, localization=args.localization)
-            # the same h'_i serves s_i and s'_i
-            next_q_value = soft_q_target(data, None if h is None else h.detach(), actor, qf1_target, qf2_target,
+                s_m = s if hyp_input is None else hyp_input(s)  # ALH: the states M reads (--hypothesis-input-scale)
+                if global_step % args.delta_mem == 0:  # ALH
+                    hyp_losses = model.weak_model_update(s_m, a, r)  # ALH
+                indices = model.localization_indices(args.batch_size, b_mini)  # ALH
+                h = model.localized(s_m, a, r, b_mini, indices, detach=args.detach,  # ALH
+                                    localization=args.localization)  # ALH
+            # ALH: the same h'_i serves s_i and s'_i
+            next_q_value = soft_q_target(data, None if h is None else h.detach(), actor, qf1_target, qf2_target,  # ALH
                                          alpha, args.gamma)
 
-            qf1_a_values = qf1(s, a, h)
-            qf2_a_values = qf2(s, a, h)
+            qf1_a_values = qf1(s, a, h)  # ALH: h
+            qf2_a_values = qf2(s, a, h)  # ALH: h
             qf1_loss = F.mse_loss(qf1_a_values, next_q_value)
             qf2_loss = F.mse_loss(qf2_a_values, next_q_value)
             qf_loss = qf1_loss + qf2_loss
@@ -488,16 +476,17 @@ def main(args: Args):
                 qf1.requires_grad_(False)
                 qf2.requires_grad_(False)
                 for _ in range(args.policy_frequency):  # compensate for the delay by doing 'policy_frequency' steps
-                    if model is not None and not args.detach:
-                        # the last step changed M in place: rebuild h' (same multisets) for this actor step
-                        h = model.localized(s_m, a, r, b_mini, indices, detach=False, localization=args.localization)
-                    actor_loss = policy_loss(actor, qf1, qf2, s, h, alpha)
+                    if model is not None and not args.detach:  # ALH: the last step changed M in place:
+                        # rebuild h' (same multisets) for this actor step
+                        h = model.localized(s_m, a, r, b_mini, indices, detach=False,  # ALH
+                                            localization=args.localization)
+                    actor_loss = policy_loss(actor, qf1, qf2, s, h, alpha)  # ALH: h
                     actor_optimizer.zero_grad()
                     actor_loss.backward()
                     actor_optimizer.step()
 
                     if args.autotune:
-                        alpha_loss = temperature_loss(actor, log_alpha, s, h, target_entropy)
+                        alpha_loss = temperature_loss(actor, log_alpha, s, h, target_entropy)  # ALH: h
                         a_optimizer.zero_grad()
                         alpha_loss.backward()
                         a_optimizer.step()
@@ -514,44 +503,48 @@ def main(args: Args):
 
             losses.update(qf1_loss=qf1_loss.detach(), qf2_loss=qf2_loss.detach(), qf_loss=qf_loss.detach() / 2.0)
             if (global_step + 1) % args.log_frequency == 0:
-                check_finite({**losses, **hyp_losses}, global_step, run.dir)
+                check_finite({**losses, **hyp_losses}, global_step, run.dir)  # ALH: hyp_losses
                 run.writer.add_scalar("losses/qf1_values", qf1_a_values.mean().item(), global_step)
                 run.writer.add_scalar("losses/qf2_values", qf2_a_values.mean().item(), global_step)
                 run.writer.add_scalar("losses/alpha", alpha.item(), global_step)
-                for name, value in losses.items():
-                    run.writer.add_scalar(f"losses/{name}", value.item(), global_step)
-                for name, value in hyp_losses.items():
-                    run.writer.add_scalar(f"hypothesis/{name}", value.item(), global_step)
+                run.log_losses(losses, global_step)
+                run.log_losses(hyp_losses, global_step, "hypothesis")  # ALH
 
         if run.evaluation_due(global_step):
             step = global_step + 1
-            run.record_evaluation(step, *evaluate(actor, model, args, device, args.seed + 100_000 + step,
-                                                  args.save_eval_states, scaling, hyp_input),
-                                  value_of=lambda h: twin_q_min(qf1, qf2, h, device, scaling))
+            returns, episodes, last_h = evaluate(actor, model, args, device, args.seed + 100_000 + step,  # ALH: model
+                                                 args.save_eval_states, scaling, hyp_input)  # ALH: hyp_input
+            run.record_evaluation(step, returns)
+            outputs.record(step, episodes, last_h, lambda h: twin_q_min(qf1, qf2, h, device, scaling))  # ALH: h'
 
         if run.checkpoint_due(global_step):
-            run.save_checkpoint(global_step + 1, {**networks(), **hypothesis_checkpoint(model),
+            run.save_checkpoint(global_step + 1, {**networks(), **outputs.state_dict(),
+                                                  **hypothesis_checkpoint(model),  # ALH
                                                   "q_optimizer": q_optimizer.state_dict(),
                                                   "actor_optimizer": actor_optimizer.state_dict(),
                                                   "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs),
                                                   "obs": obs, **({"a_optimizer": a_optimizer.state_dict()}
                                                                  if args.autotune else {})},
-                                device, losses={**losses, **hyp_losses})
+                                device, losses={**losses, **hyp_losses})  # ALH: hyp_losses
 
     run.finish(networks())
     envs.close()
     return run.eval_rows
 
 
-def evaluate_checkpoint(args: Args):
-    """Load a saved model (tensors only, weights_only=True) and report mean and std return over --eval-episodes."""
+def evaluate_model(args: Args):
+    """--evaluate-model: the model file's actor (tensors only, weights_only=True), rebuilt from the file's own flags,
+    over --eval-episodes; prints and returns the returns."""
+    check_model_evaluation(args)
     check_args(args)
-
-    def build_actor(saved, obs_dim, action_space, device):
-        return build_agent(saved, obs_dim, action_space, device)[0]
-
-    return evaluate_model_file(args, Args, "sac_alh", "SAC", build_actor, evaluate)
+    file = ModelFile(args, Args, "sac_alh", "SAC")
+    actor = build_agent(file.args, file.obs_dim, file.action_space, file.device)[0]
+    file.load(actor)
+    return file.report(evaluate(actor, file.model, file.args, file.device, args.seed + 200_000, scaling=file.scaling,
+                                hypothesis_input=file.hypothesis_input)[0])  # ALH: M and the states it reads
 
 
 if __name__ == "__main__":
-    run_command_line(Args, "sac_alh", main, evaluate_checkpoint)  # --resume PATH alone: the checkpoint's flags
+    with one_sentence_errors("sac_alh"):
+        args = parse_command_line(Args, "sac_alh")  # --resume PATH alone: the checkpoint's flags
+        (evaluate_model if args.evaluate_model else main)(args)

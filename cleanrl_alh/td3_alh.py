@@ -2,7 +2,8 @@
 # in the style of CleanRL's td3_continuous_action.py. ALH-g: --hypothesis (default);
 # ALH-a: --adaptive; plain TD3 from the same code: --no-hypothesis.
 # Everything about hypotheses lives in alh_wrappers, the run plumbing (checks, run folder, outputs, checkpoints,
-# replay buffer, evaluation episodes) in cleanrl_alh/run_plumbing.py; the algorithm lives here.
+# replay buffer, evaluation episodes) in cleanrl_alh/plumbing; the algorithm lives here. `grep -n "# ALH"` lists
+# every line that exists for hypotheses.
 import os
 import random
 import time
@@ -15,29 +16,19 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
-from cleanrl_alh.run_plumbing import (
-    ONLINE_RULES,
-    ConfigError,
-    ReplayBuffer,
-    Run,
-    bias_scheme_kwargs,
-    check_env_spaces,
-    check_finite,
-    check_online_args,
-    evaluate_actor,
-    evaluate_model_file,
-    hypothesis_checkpoint,
-    hypothesis_input,
-    mini_batch_size,
-    non_negative,
-    obs_map,
-    positive,
-    run_command_line,
-    snapshot_envs,
-    training_device,
-    value_reader,
-)
+from alh_wrappers import HypothesisModel, HypothesisObservationWrapper, split_observation
+from cleanrl_alh.plumbing.checkpoints import hypothesis_checkpoint, resume_training, snapshot_envs
+from cleanrl_alh.plumbing.checks import check_model_evaluation, check_online_args, mini_batch_size
+from cleanrl_alh.plumbing.command_line import one_sentence_errors, parse_command_line
+from cleanrl_alh.plumbing.env_ids import bias_scheme_eval_options, bias_scheme_kwargs, check_env_spaces
+from cleanrl_alh.plumbing.errors import ConfigError
+from cleanrl_alh.plumbing.eval_outputs import EvalOutputs
+from cleanrl_alh.plumbing.evaluation import ModelFile, evaluate_actor, training_device, value_reader
+from cleanrl_alh.plumbing.files import check_finite
+from cleanrl_alh.plumbing.obs_maps import fit_obs_normalization, hypothesis_input, obs_map
+from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
+from cleanrl_alh.plumbing.rules import ONLINE_RULES, non_negative, positive
+from cleanrl_alh.plumbing.run import Run
 
 
 @dataclass
@@ -47,8 +38,7 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """make cuDNN pick deterministic kernels (`torch.backends.cudnn.deterministic`); --no-torch-deterministic lets
-    it pick faster ones that may differ from run to run on a GPU (the CPU is deterministic either way)"""
+    """cuDNN's deterministic kernels; --no-torch-deterministic: faster ones on a GPU (the CPU is deterministic)"""
     cuda: bool = True
     """train on the GPU when one is available; --no-cuda: on the CPU"""
     track: bool = False
@@ -92,21 +82,14 @@ class Args:
     hidden_dim: int = 256
     """width of the two hidden layers of the actor and the critics (the authors' case study: 64)"""
     scale_bounded_obs: bool = False
-    """map each observation dimension whose Box has both bounds finite onto [-1, 1] before anything sees it
-    (replay buffer, actor, critics and, unless --hypothesis-input-scale says otherwise, the hypothesis
-    model); dimensions without them, all of MuJoCo's, pass unchanged. Saved evaluation states and value curves
-    stay in raw states. Off: the raw states of the authors (on MultiNormEnv, s in [0, 600])"""
+    """map each observation dimension whose Box has both bounds finite onto [-1, 1] for the buffer, the networks and
+    M; the others, all of MuJoCo's, pass unchanged. Off: the authors' raw states (MultiNormEnv: s in [0, 600])"""
     normalize_obs: bool = False
     """standardise each observation dimension by the mean and std of the random warm-up's states, fixed when
-    training starts (the replay buffer's states are standardised then, every later one as it arrives): the
-    replay buffer, the actor and critics and, unless --hypothesis-input-scale says otherwise, the hypothesis
-    model see them; with --scale-bounded-obs, of the scaled states. Checkpoints and model files hold the
-    statistics, and the run folder records them (obs_normalization.json)"""
+    training starts, for the buffer, the networks and M (with --scale-bounded-obs: of the scaled states)"""
     hypothesis_input_scale: Literal["same", "raw", "scaled"] = "same"
-    """the states the hypothesis model reads (its weak-model updates, localized hypotheses and the adaptive h'):
-    'same' as the actor and critics (raw, scaled or standardised), 'raw' the env's, or 'scaled' the
-    --scale-bounded-obs map of the env's, whatever the networks get (without --normalize-obs, dimensions without
-    both bounds finite, all of MuJoCo's, are the same either way)"""
+    """the states the hypothesis model reads: 'same' as the actor and critics, 'raw' the env's, or 'scaled' the
+    --scale-bounded-obs map of the env's, whatever the networks get (docs/usage.md)"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -163,11 +146,10 @@ class Args:
     checkpoint_frequency: int = 0
     """write a checkpoint to resume from every this many steps (0: never)"""
     resume: str | None = None
-    """continue training from this checkpoint, in the folder that holds it and with the checkpoint's flags; a flag
-    given beside it may change run control and outputs (--total-timesteps, --eval-episodes, --save-model, ...),
-    and an algorithm flag that differs from the checkpoint's is refused"""
-    evaluate_checkpoint: str | None = None
-    """only evaluate this saved model (--save-model) for --eval-episodes episodes, then exit"""
+    """continue training from this checkpoint, in its folder and with the checkpoint's flags (a flag given beside
+    it may change run control and outputs only)"""
+    evaluate_model: str | None = None
+    """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit"""
     runs_dir: str = "runs"
     """folder of the run folders"""
     torch_threads: int = 0
@@ -189,12 +171,12 @@ NUMERIC_RULES = {
 
 def check_args(args: Args) -> None:
     check_online_args(args, NUMERIC_RULES)
-    if args.hypothesis and args.stand_in_hypothesis != "none":
+    if args.hypothesis and args.stand_in_hypothesis != "none":  # ALH
         raise ConfigError("--stand-in-hypothesis is a control for plain TD3: add --no-hypothesis, or drop it.")
 
 
-def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
-             reset_hypothesis=True, scaling=None, hypothesis_input=None):
+def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,  # ALH: model
+             reset_hypothesis=True, scaling=None, hypothesis_input=None):  # ALH
     def thunk():
         kwargs = dict(env_kwargs or {})
         if capture_video and idx == 0:
@@ -206,8 +188,8 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
         env = gym.wrappers.RecordEpisodeStatistics(env)
         if model is not None:  # ALH: observations become [s, h'], h' adapting after every step
-            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis,
-                                               hypothesis_input=hypothesis_input)
+            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis,  # ALH
+                                               hypothesis_input=hypothesis_input)  # ALH
         env.action_space.seed(seed)
         return env
 
@@ -215,19 +197,24 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
 
 
 # ALGO LOGIC: initialize agent here:
+def with_stand_in(h, stand_in, x):  # ALH: the networks' h, or --stand-in-hypothesis's
+    """h, or where none is given the --stand-in-hypothesis buffer (or None) for every row of x."""
+    return stand_in.expand(len(x), -1) if h is None and stand_in is not None else h  # ALH
+
+
 class QNetwork(nn.Module):
     """One critic. Training holds both critics in a TwinQNetwork; model files store each critic in this layout."""
 
-    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256, stand_in=None):
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256, stand_in=None):  # ALH: d_H
         super().__init__()
-        self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)
+        self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)  # ALH: [s, h, a]
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc3 = nn.Linear(hidden_dim, 1)
         self.register_buffer("stand_in", stand_in)  # --stand-in-hypothesis: the h read when none is given
 
-    def forward(self, x, a, h=None):
-        h = self.stand_in.expand(len(x), -1) if h is None and self.stand_in is not None else h
-        x = torch.cat([x, a] if h is None else [x, h, a], 1)
+    def forward(self, x, a, h=None):  # ALH: h
+        h = with_stand_in(h, self.stand_in, x)  # ALH
+        x = torch.cat([x, a] if h is None else [x, h, a], 1)  # ALH
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
         return self.fc3(x)
@@ -241,38 +228,38 @@ class TwinQNetwork(nn.Module):
 
     LAYERS = ("fc1", "fc2", "fc3")
 
-    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256, stand_in=None):
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256, stand_in=None):  # ALH: d_H
         super().__init__()
-        critics = [QNetwork(obs_dim, action_dim, hypothesis_dim, hidden_dim) for _ in range(2)]  # Q1, then Q2
+        critics = [QNetwork(obs_dim, action_dim, hypothesis_dim, hidden_dim) for _ in range(2)]  # ALH; Q1, then Q2
         for layer in self.LAYERS:
             for kind in ("weight", "bias"):
                 stacked = torch.stack([getattr(getattr(q, layer), kind).detach() for q in critics])
                 self.register_parameter(f"{layer}_{kind}", nn.Parameter(stacked))
         self.register_buffer("stand_in", stand_in)  # --stand-in-hypothesis: the h read when none is given
 
-    def inputs(self, x, a, h):
-        h = self.stand_in.expand(len(x), -1) if h is None and self.stand_in is not None else h
-        return torch.cat([x, a] if h is None else [x, h, a], 1)
+    def inputs(self, x, a, h):  # ALH: h
+        h = with_stand_in(h, self.stand_in, x)  # ALH
+        return torch.cat([x, a] if h is None else [x, h, a], 1)  # ALH
 
-    def forward(self, x, a, h=None):
-        x = self.inputs(x, a, h)
+    def forward(self, x, a, h=None):  # ALH: h
+        x = self.inputs(x, a, h)  # ALH
         x = x.expand(2, *x.shape)  # both critics read the same input
         x = F.relu(torch.baddbmm(self.fc1_bias.unsqueeze(1), x, self.fc1_weight.transpose(1, 2)))
         x = F.relu(torch.baddbmm(self.fc2_bias.unsqueeze(1), x, self.fc2_weight.transpose(1, 2)))
         return torch.baddbmm(self.fc3_bias.unsqueeze(1), x, self.fc3_weight.transpose(1, 2))
 
-    def critic(self, i, x, a, h=None):
+    def critic(self, i, x, a, h=None):  # ALH: h
         """Q_i+1 alone (i = 0: Q1, i = 1: Q2), the QNetwork of that critic's weights."""
-        x = self.inputs(x, a, h)
+        x = self.inputs(x, a, h)  # ALH
         x = F.relu(F.linear(x, self.fc1_weight[i], self.fc1_bias[i]))
         x = F.relu(F.linear(x, self.fc2_weight[i], self.fc2_bias[i]))
         return F.linear(x, self.fc3_weight[i], self.fc3_bias[i])
 
-    def q1(self, x, a, h=None):
-        return self.critic(0, x, a, h)
+    def q1(self, x, a, h=None):  # ALH: h
+        return self.critic(0, x, a, h)  # ALH
 
-    def q2(self, x, a, h=None):
-        return self.critic(1, x, a, h)
+    def q2(self, x, a, h=None):  # ALH: h
+        return self.critic(1, x, a, h)  # ALH
 
     def critic_state_dicts(self):
         """(Q1's, Q2's) state dicts in QNetwork's layout."""
@@ -289,9 +276,9 @@ class TwinQNetwork(nn.Module):
 
 
 class Actor(nn.Module):
-    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256, stand_in=None):
+    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256, stand_in=None):  # ALH: d_H
         super().__init__()
-        self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)
+        self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)  # ALH: [s, h]
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc_mu = nn.Linear(hidden_dim, action_space.shape[0])
         # action rescaling
@@ -301,24 +288,30 @@ class Actor(nn.Module):
                                                          dtype=torch.float32))
         self.register_buffer("stand_in", stand_in)  # --stand-in-hypothesis: the h read when none is given
 
-    def forward(self, x, h=None):
-        h = self.stand_in.expand(len(x), -1) if h is None and self.stand_in is not None else h
-        x = x if h is None else torch.cat([x, h], 1)
+    def forward(self, x, h=None):  # ALH: h
+        h = with_stand_in(h, self.stand_in, x)  # ALH
+        x = x if h is None else torch.cat([x, h], 1)  # ALH
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
         x = torch.tanh(self.fc_mu(x))
         return x * self.action_scale + self.action_bias
 
 
-def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None, hypothesis_input=None):
-    """Deterministic episodes from a fresh env, as run_plumbing.evaluate_actor: returns
+def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None,  # ALH: model
+             hypothesis_input=None):  # ALH
+    """Deterministic episodes from a fresh env whose h' starts at the live h_0 in every episode (in the first only
+    with --authors-rollout) and adapts unless --no-adaptation (plumbing.evaluation.evaluate_actor): returns
     (returns, episodes, last h')."""
-    return evaluate_actor(make_env, actor, model, args, device, eval_seed, capture_states, scaling, hypothesis_input)
+    env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,  # ALH: model, adaptation
+                   reset_hypothesis=not args.authors_rollout, scaling=scaling, hypothesis_input=hypothesis_input)()
+    return evaluate_actor(env, actor, device, args.eval_episodes, eval_seed, bias_scheme_eval_options(args.bias_scheme),
+                          capture_states, scaling)
 
 
-def twin_q_min(qf1, qf2, h, device, scaling=None):
-    """min(Q1, Q2)(s, a, h) of numpy raw states and actions (run_plumbing.value_reader): what value curves read."""
-    return value_reader(lambda s, a, hs: torch.min(qf1(s, a, hs), qf2(s, a, hs)), h, device, scaling)
+def twin_q_min(qf1, qf2, h, device, scaling=None):  # ALH: h
+    """min(Q1, Q2)(s, a, h) of numpy raw states and actions (plumbing.evaluation.value_reader): what value curves
+    read."""
+    return value_reader(lambda s, a, hs: torch.min(qf1(s, a, hs), qf2(s, a, hs)), h, device, scaling)  # ALH
 
 
 def stand_in_hypothesis(args):
@@ -327,42 +320,27 @@ def stand_in_hypothesis(args):
     if args.stand_in_hypothesis == "none":
         return None
     if args.stand_in_hypothesis == "zero":
-        return torch.zeros(1, args.hypothesis_dim)
-    h = torch.randn(1, args.hypothesis_dim, generator=torch.Generator().manual_seed(args.seed))
-    return h / torch.linalg.vector_norm(h)
+        return torch.zeros(1, args.hypothesis_dim)  # ALH: h's width
+    h = torch.randn(1, args.hypothesis_dim, generator=torch.Generator().manual_seed(args.seed))  # ALH: h's width
+    return h / torch.linalg.vector_norm(h)  # ALH
 
 
 def build_agent(args, obs_dim, action_space, device):
     stand_in = stand_in_hypothesis(args)
-    h_dim = args.hypothesis_dim if args.hypothesis or stand_in is not None else 0
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim, stand_in).to(device)
-    qf = TwinQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim, stand_in).to(device)
+    h_dim = args.hypothesis_dim if args.hypothesis or stand_in is not None else 0  # ALH
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim, stand_in).to(device)  # ALH: h's width
+    qf = TwinQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim, stand_in).to(device)  # ALH: h's width
     return actor, qf
-
-
-def twin_optimizer_state(state, n_params):
-    """The critics' Adam state for ``n_params`` parameters (the TwinQNetwork's, then M's under --no-detach). A
-    checkpoint written before the critics were stacked holds Q1's and Q2's tensors one after the other: their
-    moments are stacked as TwinQNetwork stacks their weights, so that such a run resumes too."""
-    n_twin = len(TwinQNetwork.LAYERS) * 2
-    if len(state["param_groups"][0]["params"]) != n_params + n_twin:
-        return state
-    old = state["state"]
-    stacked = {i: {k: torch.stack([v, old[i + n_twin][k]]) if k.startswith("exp_avg") else v for k, v in old[i].items()}
-               for i in range(n_twin) if i in old}
-    rest = {i - n_twin: old[i] for i in range(2 * n_twin, n_params + n_twin) if i in old}
-    return {"state": {**stacked, **rest},
-            "param_groups": [{**state["param_groups"][0], "params": list(range(n_params))}]}
 
 
 def main(args: Args):
     check_args(args)
-    env_kwargs = bias_scheme_kwargs(args)
+    env_kwargs = bias_scheme_kwargs(args.bias_scheme)
     obs_space, action_space = check_env_spaces(args.env_id, env_kwargs, "TD3")
     run = Run(args, "td3_alh", name=f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}")
+    outputs = EvalOutputs(run.dir, args.save_eval_states, args.save_value_curves, run.checkpoint)
     obs_dim, scaling = obs_space.shape[0], obs_map(obs_space, args.scale_bounded_obs, args.normalize_obs)
-    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale,
-                                 scaling)
+    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale, scaling)  # ALH
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -371,23 +349,23 @@ def main(args: Args):
     torch.backends.cudnn.deterministic = args.torch_deterministic
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = training_device(args)
+    device = training_device(args.cuda)
     fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
 
     # ALH: the hypothesis model (encoder M, denoiser phi, global hypothesis h_0) with its two optimisers
-    model = None
-    if args.hypothesis:
-        model = HypothesisModel(obs_dim, action_space.shape[0],
-                                hypothesis_dim=args.hypothesis_dim, hidden_dim=args.hypothesis_hidden_dim,
-                                learning_rate=args.hypothesis_learning_rate, h0_learning_rate=args.h0_learning_rate,
-                                sigma=args.sigma, noise_scale=args.hypothesis_noise_scale,
-                                distance=args.hypothesis_distance, fused=fused).to(device)
+    model = None  # ALH
+    if args.hypothesis:  # ALH
+        model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
+                                hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
+                                h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
+                                noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
+                                fused=fused).to(device)
 
     # env setup: SAME_STEP autoreset, so that every step is one real transition and the true final
     # observation of an episode arrives in infos["final_obs"].
     envs = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,
-                  scaling=scaling, hypothesis_input=hyp_input)],
+        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,  # ALH
+                  scaling=scaling, hypothesis_input=hyp_input)],  # ALH
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
     action_low, action_high = envs.single_action_space.low, envs.single_action_space.high
@@ -396,32 +374,33 @@ def main(args: Args):
     action_high_t = torch.as_tensor(action_high, dtype=torch.float32, device=device)
 
     actor, qf = build_agent(args, obs_dim, action_space, device)  # qf: the twin critics Q1 and Q2
+    # Each target is drawn as part of a whole agent, then overwritten: the published runs' random stream, which
+    # building the two targets alone would shift (and every number after it).
     qf_target = build_agent(args, obs_dim, action_space, device)[1]
     target_actor = build_agent(args, obs_dim, action_space, device)[0]
     target_actor.load_state_dict(actor.state_dict())
     qf_target.load_state_dict(qf.state_dict())
     critic_params = list(qf.parameters())
     actor_params = list(actor.parameters())
-    if model is not None and not args.detach:
-        # no-detach ablation: actor and critic losses also train the encoder M.
-        critic_params += list(model.encoder.parameters())
-        actor_params += list(model.encoder.parameters())
+    if model is not None and not args.detach:  # ALH: no-detach ablation: actor and critic losses also train M
+        critic_params += list(model.encoder.parameters())  # ALH
+        actor_params += list(model.encoder.parameters())  # ALH
     q_optimizer = torch.optim.Adam(critic_params, lr=args.learning_rate, fused=fused)
     actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=fused)
     online = list(qf.parameters()) + list(actor.parameters())
     targets = list(qf_target.parameters()) + list(target_actor.parameters())
 
     rb = ReplayBuffer(args.buffer_size, obs_dim, action_space.shape[0], device)
-    b_mini = mini_batch_size(args)
+    b_mini = mini_batch_size(args.batch_size, args.mini_batch_size)  # ALH
 
     if run.checkpoint is not None:
         saved = run.checkpoint
-        for net, key in [(actor, "actor"), (target_actor, "target_actor"), (actor_optimizer, "actor_optimizer")]:
+        for net, key in [(actor, "actor"), (target_actor, "target_actor"), (actor_optimizer, "actor_optimizer"),
+                         (q_optimizer, "q_optimizer")]:
             net.load_state_dict(saved[key])
-        q_optimizer.load_state_dict(twin_optimizer_state(saved["q_optimizer"], len(critic_params)))
         qf.load_critic_state_dicts(saved["qf1"], saved["qf2"])
         qf_target.load_critic_state_dicts(saved["qf1_target"], saved["qf2_target"])
-        envs, obs = run.resume_training(envs, rb, model, device, scaling, hyp_input)
+        envs, obs = resume_training(saved, envs, rb, model, device, scaling, hyp_input)  # ALH: model, hyp_input
     else:
         # TRY NOT TO MODIFY: start the game
         obs, _ = envs.reset(seed=args.seed)
@@ -430,17 +409,18 @@ def main(args: Args):
         """What the model file holds: every network (the critics in QNetwork's layout) and the last evaluation's h'."""
         (qf1, qf2), (qf1_target, qf2_target) = qf.critic_state_dicts(), qf_target.critic_state_dicts()
         state = {"actor": actor.state_dict(), "qf1": qf1, "qf2": qf2, "target_actor": target_actor.state_dict(),
-                 "qf1_target": qf1_target, "qf2_target": qf2_target, "last_eval_h": run.last_eval_h}
-        if model is not None:
-            state["hypothesis_model"] = model.state_dict()
+                 "qf1_target": qf1_target, "qf2_target": qf2_target, "last_eval_h": outputs.last_h}  # ALH: last h'
+        if model is not None:  # ALH
+            state["hypothesis_model"] = model.state_dict()  # ALH
         if args.normalize_obs:
             state["obs_normalization"] = scaling.state_dict()
         return state
 
-    losses, hyp_losses = {}, {}
+    losses, hyp_losses = {}, {}  # ALH: hyp_losses
     for global_step in run.steps():
         if args.normalize_obs and global_step == args.learning_starts:  # fixed from here on: the warm-up's statistics
-            obs = run.fit_obs_normalization(scaling, rb, obs)
+            obs = fit_obs_normalization(scaling, rb, obs, run.dir, run.say)
+        s_obs, h_obs = split_observation(obs, obs_dim)  # ALH: [s, h'] (h' empty without hypotheses)
         # ALGO LOGIC: put action logic here
         if global_step < args.learning_starts:
             if args.bias_scheme:
@@ -449,18 +429,16 @@ def main(args: Args):
                 actions = np.array([envs.single_action_space.sample() for _ in range(envs.num_envs)])
         else:
             with torch.no_grad():
-                o = torch.as_tensor(obs, dtype=torch.float32, device=device)
-                h = None
-                if model is not None:
-                    # ALH: ALH-a acts on the adaptive h' of the observation; ALH-g on the live h_0, or with
-                    # --authors-rollout on the stale h' that the last evaluation left.
-                    if args.adaptive:
-                        h = o[:, obs_dim:]
-                    elif args.authors_rollout and run.last_eval_h is not None:
-                        h = run.last_eval_h.to(device).expand(len(o), -1)
-                    else:
-                        h = model.h0.detach().expand(len(o), -1)
-                actions = actor(o[:, :obs_dim], h)
+                h = None  # ALH
+                if model is not None:  # ALH: ALH-a acts on the adaptive h' of the observation; ALH-g on the live
+                    # h_0, or with --authors-rollout on the stale h' that the last evaluation left.
+                    if args.adaptive:  # ALH
+                        h = torch.as_tensor(h_obs, dtype=torch.float32, device=device)  # ALH
+                    elif args.authors_rollout and outputs.last_h is not None:  # ALH
+                        h = outputs.last_h.to(device).expand(len(obs), -1)  # ALH
+                    else:  # ALH
+                        h = model.h0.detach().expand(len(obs), -1)  # ALH
+                actions = actor(torch.as_tensor(s_obs, dtype=torch.float32, device=device), h)  # ALH: h
                 if not args.bias_scheme:
                     actions += torch.normal(0, actor.action_scale * args.exploration_noise)
                 actions = actions.cpu().numpy().clip(action_low, action_high)
@@ -474,32 +452,33 @@ def main(args: Args):
         for i in np.flatnonzero(infos.get("_final_obs", [])):
             real_next_obs[i] = infos["final_obs"][i]
         dones = terminations | truncations if args.truncation_as_terminal else terminations
-        rb.add(obs=obs[:, :obs_dim], next_obs=real_next_obs[:, :obs_dim], actions=actions, rewards=rewards,
-               dones=dones)
+        rb.add(obs=s_obs, next_obs=split_observation(real_next_obs, obs_dim)[0], actions=actions,  # ALH: s of [s, h']
+               rewards=rewards, dones=dones)
         obs = next_obs
 
         # ALGO LOGIC: training.
         if global_step >= args.learning_starts:
             data = rb.sample(args.batch_size)
             s, a, r = data["obs"], data["actions"], data["rewards"]
-            h = None
+            h = None  # ALH
             if model is not None:  # ALH: the weak-model step, then one localized h per sample
-                s_m = s if hyp_input is None else hyp_input(s)  # the states M reads (--hypothesis-input-scale)
-                if global_step % args.delta_mem == 0:
-                    hyp_losses = model.weak_model_update(s_m, a, r)
-                indices = model.localization_indices(args.batch_size, b_mini)
-                h = model.localized(s_m, a, r, b_mini, indices, detach=args.detach, localization=args.localization)
+                s_m = s if hyp_input is None else hyp_input(s)  # ALH: the states M reads (--hypothesis-input-scale)
+                if global_step % args.delta_mem == 0:  # ALH
+                    hyp_losses = model.weak_model_update(s_m, a, r)  # ALH
+                indices = model.localization_indices(args.batch_size, b_mini)  # ALH
+                h = model.localized(s_m, a, r, b_mini, indices, detach=args.detach,  # ALH
+                                    localization=args.localization)  # ALH
             with torch.no_grad():
-                h_next = None if h is None else h.detach()  # the same h'_i serves s_i and s'_i
+                h_next = None if h is None else h.detach()  # ALH: the same h'_i serves s_i and s'_i
                 clipped_noise = (torch.randn_like(a) * args.policy_noise).clamp(
                     -args.noise_clip, args.noise_clip) * target_actor.action_scale
-                next_state_actions = (target_actor(data["next_obs"], h_next) + clipped_noise).clamp(
+                next_state_actions = (target_actor(data["next_obs"], h_next) + clipped_noise).clamp(  # ALH: h
                     action_low_t, action_high_t)
                 # min(Q1', Q2')(s', a', h): both target critics at once, then the smaller value
-                min_qf_next_target = qf_target(data["next_obs"], next_state_actions, h_next).amin(0)
+                min_qf_next_target = qf_target(data["next_obs"], next_state_actions, h_next).amin(0)  # ALH: h
                 next_q_value = r + (1 - data["dones"]) * args.gamma * min_qf_next_target
 
-            qf_a_values = qf(s, a, h)  # (2, B, 1): Q1(s, a, h) and Q2(s, a, h)
+            qf_a_values = qf(s, a, h)  # ALH: h; (2, B, 1): Q1(s, a, h) and Q2(s, a, h)
             next_q_values = next_q_value.expand_as(qf_a_values)
             # qf1_loss + qf2_loss, as one kernel: the mean over both critics' squared errors, twice
             qf_loss = 2 * F.mse_loss(qf_a_values, next_q_values)
@@ -510,12 +489,12 @@ def main(args: Args):
             q_optimizer.step()
 
             if global_step % args.policy_frequency == 0:
-                if model is not None and not args.detach:
-                    # the critic step changed M in place: rebuild h' (same multisets) for the actor
-                    h = model.localized(s_m, a, r, b_mini, indices, detach=False, localization=args.localization)
+                if model is not None and not args.detach:  # ALH: the critic step changed M in place:
+                    # rebuild h' (same multisets) for the actor
+                    h = model.localized(s_m, a, r, b_mini, indices, detach=False, localization=args.localization)  # ALH
                 # the actor step needs no gradient for the critics' weights: skip computing it
                 qf.requires_grad_(False)
-                actor_loss = -qf.q1(s, actor(s, h), h).mean()
+                actor_loss = -qf.q1(s, actor(s, h), h).mean()  # ALH: h
                 actor_optimizer.zero_grad()
                 actor_loss.backward()
                 actor_optimizer.step()
@@ -530,38 +509,44 @@ def main(args: Args):
             if (global_step + 1) % args.log_frequency == 0:
                 qf1_loss, qf2_loss = F.mse_loss(qf_a_values.detach(), next_q_values, reduction="none").mean(dim=(1, 2))
                 losses.update(qf1_loss=qf1_loss, qf2_loss=qf2_loss)
-                check_finite({**losses, **hyp_losses}, global_step, run.dir)
+                check_finite({**losses, **hyp_losses}, global_step, run.dir)  # ALH: hyp_losses
                 run.writer.add_scalar("losses/qf1_values", qf_a_values[0].mean().item(), global_step)
                 run.log_losses(losses, global_step)
-                run.log_losses(hyp_losses, global_step, "hypothesis")
+                run.log_losses(hyp_losses, global_step, "hypothesis")  # ALH
 
         if run.evaluation_due(global_step):
             step = global_step + 1
-            run.record_evaluation(step, *evaluate(actor, model, args, device, args.seed + 100_000 + step,
-                                                  args.save_eval_states, scaling, hyp_input),
-                                  value_of=lambda h: twin_q_min(qf.q1, qf.q2, h, device, scaling))
+            returns, episodes, last_h = evaluate(actor, model, args, device, args.seed + 100_000 + step,  # ALH: model
+                                                 args.save_eval_states, scaling, hyp_input)  # ALH: hyp_input
+            run.record_evaluation(step, returns)
+            outputs.record(step, episodes, last_h, lambda h: twin_q_min(qf.q1, qf.q2, h, device, scaling))  # ALH: h'
 
         if run.checkpoint_due(global_step):
-            run.save_checkpoint(global_step + 1, {**networks(), **hypothesis_checkpoint(model),
+            run.save_checkpoint(global_step + 1, {**networks(), **outputs.state_dict(),
+                                                  **hypothesis_checkpoint(model),  # ALH
                                                   "q_optimizer": q_optimizer.state_dict(),
                                                   "actor_optimizer": actor_optimizer.state_dict(),
                                                   "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs),
-                                                  "obs": obs}, device, losses={**losses, **hyp_losses})
+                                                  "obs": obs}, device, losses={**losses, **hyp_losses})  # ALH
 
     run.finish(networks())
     envs.close()
     return run.eval_rows
 
 
-def evaluate_checkpoint(args: Args):
-    """Load a saved model (tensors only, weights_only=True) and report mean and std return over --eval-episodes."""
+def evaluate_model(args: Args):
+    """--evaluate-model: the model file's actor (tensors only, weights_only=True), rebuilt from the file's own flags,
+    over --eval-episodes; prints and returns the returns."""
+    check_model_evaluation(args)
     check_args(args)
-
-    def build_actor(saved, obs_dim, action_space, device):
-        return build_agent(saved, obs_dim, action_space, device)[0]
-
-    return evaluate_model_file(args, Args, "td3_alh", "TD3", build_actor, evaluate)
+    file = ModelFile(args, Args, "td3_alh", "TD3")
+    actor = build_agent(file.args, file.obs_dim, file.action_space, file.device)[0]
+    file.load(actor)
+    return file.report(evaluate(actor, file.model, file.args, file.device, args.seed + 200_000, scaling=file.scaling,
+                                hypothesis_input=file.hypothesis_input)[0])  # ALH: M and the states it reads
 
 
 if __name__ == "__main__":
-    run_command_line(Args, "td3_alh", main, evaluate_checkpoint)  # --resume PATH alone: the checkpoint's flags
+    with one_sentence_errors("td3_alh"):
+        args = parse_command_line(Args, "td3_alh")  # --resume PATH alone: the checkpoint's flags
+        (evaluate_model if args.evaluate_model else main)(args)

@@ -2,11 +2,12 @@
 # in RL", ICML 2024: the authors' offline memTD3), in the style of CleanRL and of CORL's td3_bc.py.
 # ALH+BC: default; ALH: --no-bc; TD3+BC: --no-hypothesis; BC: --bc-only.
 # Trains on a Minari dataset found locally; evaluates in the dataset's environment, whose spec the saved model keeps
-# (--evaluate-checkpoint needs the model file alone).
+# (--evaluate-model needs the model file alone). The run plumbing lives in cleanrl_alh/plumbing, everything about
+# hypotheses in alh_wrappers. `grep -n "# ALH"` lists every line that exists for hypotheses.
 import os
 import random
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Literal
 
 import gymnasium as gym
@@ -16,31 +17,29 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
-from cleanrl_alh.minari_datasets import load_dataset, model_file_env
-from cleanrl_alh.run_plumbing import (
-    LEARNER_RULES,
-    ConfigError,
-    Run,
-    check_alh_only,
-    check_finite,
-    check_mini_batch,
-    check_ranges,
-    evaluation_episodes,
-    evaluation_mode,
-    finite_non_negative,
-    given_flags,
+from cleanrl_alh.plumbing.checkpoints import (
     hypothesis_checkpoint,
     load_checkpoint,
     load_hypothesis_checkpoint,
     load_weights,
-    mini_batch_size,
-    non_negative,
-    positive,
-    run_command_line,
     saved_args,
     set_rng_state,
-    training_device,
 )
+from cleanrl_alh.plumbing.checks import (
+    check_alh_only,
+    check_mini_batch,
+    check_model_evaluation,
+    check_ranges,
+    given_flags,
+    mini_batch_size,
+)
+from cleanrl_alh.plumbing.command_line import one_sentence_errors, parse_command_line
+from cleanrl_alh.plumbing.errors import ConfigError
+from cleanrl_alh.plumbing.evaluation import evaluate_actor, evaluation_mode, training_device
+from cleanrl_alh.plumbing.files import check_finite
+from cleanrl_alh.plumbing.minari_datasets import load_dataset, model_file_env
+from cleanrl_alh.plumbing.rules import LEARNER_RULES, non_negative, positive
+from cleanrl_alh.plumbing.run import Run
 
 
 @dataclass
@@ -50,8 +49,7 @@ class Args:
     seed: int = 1
     """seed of the experiment"""
     torch_deterministic: bool = True
-    """make cuDNN pick deterministic kernels (`torch.backends.cudnn.deterministic`); --no-torch-deterministic lets
-    it pick faster ones that may differ from run to run on a GPU (the CPU is deterministic either way)"""
+    """cuDNN's deterministic kernels; --no-torch-deterministic: faster ones on a GPU (the CPU is deterministic)"""
     cuda: bool = True
     """train on the GPU when one is available; --no-cuda: on the CPU"""
     track: bool = False
@@ -66,7 +64,7 @@ class Args:
 
     # Algorithm specific arguments
     dataset_id: str = "alh-small/hopper/medium-v0"
-    """the id of a Minari dataset under MINARI_DATASETS_PATH (e.g. made by experiments/make_datasets.py)"""
+    """the id of a Minari dataset under MINARI_DATASETS_PATH (e.g. made by experiments.offline.make_datasets)"""
     total_timesteps: int = 1000000
     """total number of gradient steps"""
     learning_rate: float = 3e-4
@@ -134,11 +132,11 @@ class Args:
     checkpoint_frequency: int = 0
     """write a checkpoint to resume from every this many steps (0: never)"""
     resume: str | None = None
-    """continue training from this checkpoint, in the folder that holds it and with the checkpoint's flags; a flag
-    given beside it may change run control and outputs (--total-timesteps, --eval-episodes, --save-model, ...),
-    and an algorithm flag that differs from the checkpoint's is refused"""
-    evaluate_checkpoint: str | None = None
-    """only evaluate this saved model (--save-model) for --eval-episodes episodes, then exit (needs no dataset)"""
+    """continue training from this checkpoint, in its folder and with the checkpoint's flags (a flag given beside
+    it may change run control and outputs only)"""
+    evaluate_model: str | None = None
+    """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit (needs no
+    dataset)"""
     runs_dir: str = "runs"
     """folder of the run folders"""
     torch_threads: int = 0
@@ -147,8 +145,6 @@ class Args:
     """show a progress bar with steps, SPS and the latest evaluation return"""
 
 
-# The flags --evaluate-checkpoint reads; the model file holds all the others.
-EVAL_FIELDS = {"evaluate_checkpoint", "eval_episodes", "adaptation", "seed", "cuda", "torch_threads", "progress"}
 # Flags that only mean something with hypotheses.
 ABLATION_FIELDS = ["detach", "localization", "adaptation", "authors_rollout"]
 HYPOTHESIS_FIELDS = ABLATION_FIELDS + ["hypothesis_dim", "hypothesis_hidden_dim", "hypothesis_learning_rate",
@@ -161,7 +157,7 @@ NUMERIC_RULES = {
     "policy_noise": (non_negative, "non-negative"),
     "noise_clip": (non_negative, "non-negative"),
     "policy_frequency": (positive, "positive"),
-    "alpha": (finite_non_negative, "a finite non-negative number"),
+    "alpha": (non_negative, "a finite non-negative number"),
 }
 STATE_EPS = 1e-3  # added to the std, as in TD3+BC
 
@@ -175,12 +171,12 @@ def check_args(args: Args) -> None:
         raise ConfigError(f"--bc-only trains no critic and no hypothesis, so {', '.join(changed)} cannot apply; "
                           f"drop {'them' if len(changed) > 1 else 'it'}.")
     check_alh_only(args, ABLATION_FIELDS)
-    if uses_hypothesis(args):
-        check_mini_batch(args)
+    if uses_hypothesis(args):  # ALH
+        check_mini_batch(args.batch_size, args.mini_batch_size)  # ALH
 
 
-def uses_hypothesis(args: Args) -> bool:
-    return args.hypothesis and not args.bc_only
+def uses_hypothesis(args: Args) -> bool:  # ALH
+    return args.hypothesis and not args.bc_only  # ALH
 
 
 def flatten_episodes(dataset):
@@ -234,36 +230,36 @@ def to_tensors(data, obs_mean, obs_std, device):
     return {name: torch.tensor(value, dtype=torch.float32, device=device) for name, value in rows.items()}
 
 
-def make_eval_env(env_spec, obs_mean, obs_std, model=None, adaptive=True, reset_hypothesis=True):
+def make_eval_env(env_spec, obs_mean, obs_std, model=None, adaptive=True, reset_hypothesis=True):  # ALH: model
     """The dataset's evaluation environment (its EnvSpec) seeing the training statistics; h' then adapts on
     normalised states."""
     env = gym.make(env_spec)
     space = gym.spaces.Box(-np.inf, np.inf, env.observation_space.shape, np.float32)
     env = gym.wrappers.TransformObservation(env, lambda o: ((o - obs_mean) / obs_std).astype(np.float32), space)
     if model is not None:  # ALH: observations become [s, h'], h' adapting after every step
-        env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis)
+        env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis)  # ALH
     return env
 
 
 # ALGO LOGIC: initialize agent here:
 class QNetwork(nn.Module):
-    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):
+    def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256):  # ALH: d_H
         super().__init__()
-        self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)
+        self.fc1 = nn.Linear(obs_dim + hypothesis_dim + action_dim, hidden_dim)  # ALH: [s, h, a]
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc3 = nn.Linear(hidden_dim, 1)
 
-    def forward(self, x, a, h=None):
-        x = torch.cat([x, a] if h is None else [x, h, a], 1)
+    def forward(self, x, a, h=None):  # ALH: h
+        x = torch.cat([x, a] if h is None else [x, h, a], 1)  # ALH
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
         return self.fc3(x)
 
 
 class Actor(nn.Module):
-    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256):
+    def __init__(self, obs_dim, action_space, hypothesis_dim=0, hidden_dim=256):  # ALH: d_H
         super().__init__()
-        self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)
+        self.fc1 = nn.Linear(obs_dim + hypothesis_dim, hidden_dim)  # ALH: [s, h]
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc_mu = nn.Linear(hidden_dim, action_space.shape[0])
         # action rescaling
@@ -272,8 +268,8 @@ class Actor(nn.Module):
         self.register_buffer("action_bias", torch.tensor((action_space.high + action_space.low) / 2.0,
                                                          dtype=torch.float32))
 
-    def forward(self, x, h=None):
-        x = x if h is None else torch.cat([x, h], 1)
+    def forward(self, x, h=None):  # ALH: h
+        x = x if h is None else torch.cat([x, h], 1)  # ALH
         x = F.relu(self.fc1(x))
         x = F.relu(self.fc2(x))
         x = torch.tanh(self.fc_mu(x))
@@ -281,40 +277,29 @@ class Actor(nn.Module):
 
 
 def build_agent(args, obs_dim, action_space, device):
-    h_dim = args.hypothesis_dim if uses_hypothesis(args) else 0
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)
-    qf1 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
-    qf2 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)
+    h_dim = args.hypothesis_dim if uses_hypothesis(args) else 0  # ALH
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH: h's width
+    qf1 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)  # ALH: h's width
+    qf2 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)  # ALH: h's width
     return actor, qf1, qf2
 
 
-def build_model(args, obs_dim, action_dim, device):
-    if not uses_hypothesis(args):
+def build_model(args, obs_dim, action_dim, device):  # ALH: M, phi and h_0 with their optimisers (None without)
+    if not uses_hypothesis(args):  # ALH
         return None
-    return HypothesisModel(obs_dim, action_dim, hypothesis_dim=args.hypothesis_dim,
+    return HypothesisModel(obs_dim, action_dim, hypothesis_dim=args.hypothesis_dim,  # ALH
                            hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
                            h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
                            noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
                            fused=True).to(device)
 
 
-def evaluate(actor, model, env_spec, obs_mean, obs_std, args, device, eval_seed):
+def evaluate(actor, model, env_spec, obs_mean, obs_std, args, device, eval_seed):  # ALH: model
     """Deterministic episodes from a fresh env; h' starts at the live h_0 in every episode (once per
     evaluation with --authors-rollout) and adapts after each step unless --no-adaptation. Returns the returns."""
-    env = make_eval_env(env_spec, obs_mean, obs_std, model, adaptive=args.adaptation,
+    env = make_eval_env(env_spec, obs_mean, obs_std, model, adaptive=args.adaptation,  # ALH: model, adaptation
                         reset_hypothesis=not args.authors_rollout)
-    low, high = env.action_space.low, env.action_space.high
-
-    @torch.no_grad()
-    def act(s, h):
-        s = torch.as_tensor(s, dtype=torch.float32, device=device).unsqueeze(0)
-        h = None if h is None else torch.as_tensor(h, device=device).unsqueeze(0)
-        return actor(s, h)[0].cpu().numpy().clip(low, high)
-
-    actor.eval()
-    returns = evaluation_episodes(env, act, args.eval_episodes, eval_seed)[0]
-    actor.train()
-    return returns
+    return evaluate_actor(env, actor, device, args.eval_episodes, eval_seed)[0]
 
 
 def main(args: Args):
@@ -340,7 +325,7 @@ def main(args: Args):
     torch.backends.cudnn.deterministic = args.torch_deterministic
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = training_device(args)
+    device = training_device(args.cuda)
     fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
 
     buffer = to_tensors(arrays, obs_mean, obs_std, device)
@@ -360,20 +345,19 @@ def main(args: Args):
         qf2_target.load_state_dict(qf2.state_dict())
         networks.update(qf1=qf1, qf2=qf2, target_actor=target_actor, qf1_target=qf1_target, qf2_target=qf2_target)
         critic_params = list(qf1.parameters()) + list(qf2.parameters())
-        if model is not None and not args.detach:
-            # no-detach ablation: actor and critic losses also train the encoder M.
-            critic_params += list(model.encoder.parameters())
-            actor_params += list(model.encoder.parameters())
+        if model is not None and not args.detach:  # ALH: no-detach ablation: actor and critic losses also train M
+            critic_params += list(model.encoder.parameters())  # ALH
+            actor_params += list(model.encoder.parameters())  # ALH
         q_optimizer = torch.optim.Adam(critic_params, lr=args.learning_rate, fused=fused)
         online = list(qf1.parameters()) + list(qf2.parameters()) + list(actor.parameters())
         targets = list(qf1_target.parameters()) + list(qf2_target.parameters()) + list(target_actor.parameters())
     actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=fused)
     optimizers = {"actor_optimizer": actor_optimizer, **({"q_optimizer": q_optimizer} if critic else {})}
-    b_mini = mini_batch_size(args)
+    b_mini = mini_batch_size(args.batch_size, args.mini_batch_size)  # ALH
 
     if run.checkpoint is not None:
         load_weights(args.resume, "td3_bc_alh", run.checkpoint, {**networks, **optimizers})
-        load_hypothesis_checkpoint(model, run.checkpoint)
+        load_hypothesis_checkpoint(model, run.checkpoint)  # ALH
         set_rng_state(run.checkpoint["rng"], device)
 
     def agent_state():
@@ -384,37 +368,37 @@ def main(args: Args):
                  "obs_std": torch.as_tensor(obs_std),
                  "ref_min_score": None if ref is None else ref[0], "ref_max_score": None if ref is None else ref[1],
                  **{key: module.state_dict() for key, module in networks.items()}}
-        if model is not None:
-            state["hypothesis_model"] = model.state_dict()
+        if model is not None:  # ALH
+            state["hypothesis_model"] = model.state_dict()  # ALH
         return state
 
-    losses, hyp_losses = {}, {}
+    losses, hyp_losses = {}, {}  # ALH: hyp_losses
     for global_step in run.steps():
         # ALGO LOGIC: training on a uniform batch of the dataset.
         idx = torch.randint(n_rows, (args.batch_size,), device=device)
         data = {name: tensor[idx] for name, tensor in buffer.items()}
         s, a, r = data["obs"], data["actions"], data["rewards"]
-        h = None
+        h = None  # ALH
         if model is not None:  # ALH: the weak-model step, then one localized h per sample
-            if global_step % args.delta_mem == 0:
-                hyp_losses = model.weak_model_update(s, a, r)  # on normalised states and raw rewards
-            indices = model.localization_indices(args.batch_size, b_mini)
-            h = model.localized(s, a, r, b_mini, indices, detach=args.detach, localization=args.localization)
+            if global_step % args.delta_mem == 0:  # ALH
+                hyp_losses = model.weak_model_update(s, a, r)  # ALH: on normalised states and raw rewards
+            indices = model.localization_indices(args.batch_size, b_mini)  # ALH
+            h = model.localized(s, a, r, b_mini, indices, detach=args.detach, localization=args.localization)  # ALH
 
         if critic:
             with torch.no_grad():
-                h_next = None if h is None else h.detach()  # the same h'_i serves s_i and s'_i
+                h_next = None if h is None else h.detach()  # ALH: the same h'_i serves s_i and s'_i
                 clipped_noise = (torch.randn_like(a) * args.policy_noise).clamp(
                     -args.noise_clip, args.noise_clip) * target_actor.action_scale
-                next_state_actions = (target_actor(data["next_obs"], h_next) + clipped_noise).clamp(
+                next_state_actions = (target_actor(data["next_obs"], h_next) + clipped_noise).clamp(  # ALH: h
                     action_low_t, action_high_t)
-                qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h_next)
-                qf2_next_target = qf2_target(data["next_obs"], next_state_actions, h_next)
+                qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h_next)  # ALH: h
+                qf2_next_target = qf2_target(data["next_obs"], next_state_actions, h_next)  # ALH: h
                 min_qf_next_target = torch.min(qf1_next_target, qf2_next_target)
                 next_q_value = r + (1 - data["dones"]) * args.gamma * min_qf_next_target
 
-            qf1_a_values = qf1(s, a, h)
-            qf2_a_values = qf2(s, a, h)
+            qf1_a_values = qf1(s, a, h)  # ALH: h
+            qf2_a_values = qf2(s, a, h)  # ALH: h
             qf1_loss = F.mse_loss(qf1_a_values, next_q_value)
             qf2_loss = F.mse_loss(qf2_a_values, next_q_value)
             qf_loss = qf1_loss + qf2_loss
@@ -426,14 +410,14 @@ def main(args: Args):
             losses.update(qf1_loss=qf1_loss.detach(), qf2_loss=qf2_loss.detach(), qf_loss=qf_loss.detach() / 2.0)
 
         if global_step % args.policy_frequency == 0:
-            if model is not None and not args.detach:
-                # the critic step changed M in place: rebuild h' (same multisets) for the actor
-                h = model.localized(s, a, r, b_mini, indices, detach=False, localization=args.localization)
-            pi = actor(s, h)
+            if model is not None and not args.detach:  # ALH: the critic step changed M in place:
+                # rebuild h' (same multisets) for the actor
+                h = model.localized(s, a, r, b_mini, indices, detach=False, localization=args.localization)  # ALH
+            pi = actor(s, h)  # ALH: h
             if critic:
                 # the actor step needs no gradient for the critic's weights: skip computing it
                 qf1.requires_grad_(False)
-                q = qf1(s, pi, h)
+                q = qf1(s, pi, h)  # ALH: h
                 if args.bc:
                     lmbda = args.alpha / q.abs().mean().detach()
                     bc_loss = F.mse_loss(pi, a)
@@ -455,54 +439,51 @@ def main(args: Args):
                     torch._foreach_lerp_(targets, online, args.tau)
 
         if (global_step + 1) % args.log_frequency == 0:
-            check_finite({**losses, **hyp_losses}, global_step, run.dir)
+            check_finite({**losses, **hyp_losses}, global_step, run.dir)  # ALH: hyp_losses
             if critic:
                 run.writer.add_scalar("losses/qf1_values", qf1_a_values.mean().item(), global_step)
             run.log_losses(losses, global_step)
-            run.log_losses(hyp_losses, global_step, "hypothesis")
+            run.log_losses(hyp_losses, global_step, "hypothesis")  # ALH
 
         if run.evaluation_due(global_step):
             step = global_step + 1
-            run.record_evaluation(step, evaluate(actor, model, env_spec, obs_mean, obs_std, args, device,
+            run.record_evaluation(step, evaluate(actor, model, env_spec, obs_mean, obs_std, args, device,  # ALH: model
                                                  args.seed + 100_000 + step), score=score)
 
         if run.checkpoint_due(global_step):
-            run.save_checkpoint(global_step + 1, {**agent_state(), **hypothesis_checkpoint(model),
+            run.save_checkpoint(global_step + 1, {**agent_state(), **hypothesis_checkpoint(model),  # ALH
                                                   **{key: opt.state_dict() for key, opt in optimizers.items()}},
-                                device, losses={**losses, **hyp_losses})
+                                device, losses={**losses, **hyp_losses})  # ALH: hyp_losses
 
     run.finish(agent_state())
     return run.eval_rows
 
 
-def evaluate_checkpoint(args: Args):
-    """Load a saved model and report mean and std return (and normalised score) over --eval-episodes, with the
-    model's state statistics, in the evaluation env the model file keeps (the dataset is not opened)."""
-    ignored = given_flags(args, [f.name for f in fields(Args) if f.name not in EVAL_FIELDS])
-    if ignored:
-        raise ConfigError(f"--evaluate-checkpoint takes the model's flags from its file, so {', '.join(ignored)} "
-                          f"cannot apply; drop {'them' if len(ignored) > 1 else 'it'}.")
+def evaluate_model(args: Args):
+    """--evaluate-model: the model file's actor and report mean and std return (and normalised score) over
+    --eval-episodes, with the model's state statistics, in the evaluation env the model file keeps (the dataset is
+    not opened)."""
+    check_model_evaluation(args)
     check_args(args)
-    ckpt = load_checkpoint(args.evaluate_checkpoint, "td3_bc_alh",
-                           required=("args", "actor", "obs_mean", "obs_std", "dataset_id"))
-    saved = saved_args(Args, ckpt, eval_episodes=args.eval_episodes, adaptation=args.adaptation, seed=args.seed,
-                       evaluate_checkpoint=args.evaluate_checkpoint)
-    if not args.adaptation and not uses_hypothesis(saved):
-        raise ConfigError(f"{args.evaluate_checkpoint!r} holds a model without hypotheses, so --no-adaptation "
-                          "cannot apply; drop it.")
+    path = args.evaluate_model
+    ckpt = load_checkpoint(path, "td3_bc_alh", required=("args", "actor", "obs_mean", "obs_std", "dataset_id"))
+    saved = saved_args(Args, ckpt, eval_episodes=args.eval_episodes, adaptation=args.adaptation, seed=args.seed,  # ALH
+                       evaluate_model=path)
+    if not args.adaptation and not uses_hypothesis(saved):  # ALH
+        raise ConfigError(f"{path!r} holds a model without hypotheses, so --no-adaptation cannot apply; drop it.")
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = training_device(args)
+    device = training_device(args.cuda)
     obs_mean, obs_std = ckpt["obs_mean"].numpy(), ckpt["obs_std"].numpy()
     obs_dim = obs_mean.shape[0]
-    env_spec, action_space = model_file_env(args.evaluate_checkpoint, ckpt, obs_dim)
+    env_spec, action_space = model_file_env(path, ckpt, obs_dim)
     # the actor's action bounds are buffers, so the trained ones come back with its weights
     actor = build_agent(saved, obs_dim, action_space, device)[0]
-    model = build_model(saved, obs_dim, action_space.shape[0], device)
-    load_weights(args.evaluate_checkpoint, "td3_bc_alh", ckpt, {"actor": actor, "hypothesis_model": model})
-    returns = evaluate(actor, model, env_spec, obs_mean, obs_std, saved, device, args.seed + 200_000)
-    line = (f"{args.evaluate_checkpoint}: {ckpt['dataset_id']}, {len(returns)} episodes, "
-            f"{evaluation_mode(model, saved.adaptation)}: "
+    model = build_model(saved, obs_dim, action_space.shape[0], device)  # ALH
+    load_weights(path, "td3_bc_alh", ckpt, {"actor": actor, "hypothesis_model": model})  # ALH: model
+    returns = evaluate(actor, model, env_spec, obs_mean, obs_std, saved, device, args.seed + 200_000)  # ALH: model
+    line = (f"{path}: {ckpt['dataset_id']}, {len(returns)} episodes, "
+            f"{evaluation_mode(model, saved.adaptation)}: "  # ALH: the hypothesis mode
             f"mean return {np.mean(returns):.2f} +- {np.std(returns):.2f}")
     ref = (ckpt.get("ref_min_score"), ckpt.get("ref_max_score"))
     if None not in ref and ref[0] != ref[1]:
@@ -513,4 +494,6 @@ def evaluate_checkpoint(args: Args):
 
 
 if __name__ == "__main__":
-    run_command_line(Args, "td3_bc_alh", main, evaluate_checkpoint)  # --resume PATH alone: the checkpoint's flags
+    with one_sentence_errors("td3_bc_alh"):
+        args = parse_command_line(Args, "td3_bc_alh")  # --resume PATH alone: the checkpoint's flags
+        (evaluate_model if args.evaluate_model else main)(args)

@@ -1,10 +1,16 @@
-"""The experiments: launchers that run grids of training runs, and the reports made from their results folders.
+"""The experiments: launchers that run grids of training runs, and the reports made from their results folders, one
+subpackage per study over what they share.
 
-Commands (each ``python experiments/<name>.py --help``): sweep.py and case_study.py run grids, make_datasets.py
-makes the offline datasets (all three over common.py); aggregate.py and plot_case_study.py write the reports.
+Commands (each ``python -m experiments.<module> --help``, from the repository root): case_study.run and sweep run
+grids (sweep: the MuJoCo grid and the offline grid), offline.make_datasets makes the offline datasets, all three
+over shared.runner; case_study.plot, case_study.account, aggregate, mujoco.family_h and overview write the reports;
+compare_reruns checks runs made again.
 
-Reports, bottom up: runs.py reads run folders, authors_runs.py the authors' published runs; stats.py holds every
-statistic, figures.py what every figure shares; online_report.py, offline_report.py (with score_tables.py and
-sweep_figures.py) and authors_tables.py are aggregate.py's reports, case_study_runs.py, case_study_report.py and
-case_study_figures.py plot_case_study.py's.
+- shared: what every study imports (the runner, the reader of run folders, the authors' published runs, every
+  statistic, what every figure shares, the learning curves and score tables of both sweep reports, the ablations
+  and flags of both sweep grids); it imports no study.
+- case_study, mujoco, offline: one study each (its grid, its report); each imports shared, none another study.
+- The modules at the top span studies: sweep (the MuJoCo and offline grids' launcher), aggregate (either sweep's
+  report, or the authors' page), authors_tables (that page, from both sweep reports' tables), overview (the README's
+  figure: MuJoCo and case study) and compare_reruns (case-study and sweep runs).
 """

@@ -1,12 +1,12 @@
 """Tables and learning curves from a sweep's results folder (reads nothing else).
 
-    python experiments/aggregate.py --results experiments/results/sweep_small [--out DIR]
-    python experiments/aggregate.py --results experiments/results/sweep_hopper-200k --compare-at 100000 150000 200000
-    python experiments/aggregate.py --authors [--out docs/authors_tables.md]
+    python -m experiments.aggregate --results experiments/results/sweep_small [--out DIR]
+    python -m experiments.aggregate --results experiments/results/sweep_hopper-200k --compare-at 100000 150000 200000
+    python -m experiments.aggregate --authors [--out docs/authors_tables.md]
 
 Writes into --out (default: <results>/aggregate): results.md and curves_<agent>.png (the paper's
 Figures 8 and 10), ablations_<agent>_<env>.png (Figure 9) when the sweep has ablations. The tables are
-experiments/online_report.py's and experiments/offline_report.py's, the page of --authors
+experiments/mujoco/report.py's and experiments/offline/report.py's, the page of --authors
 experiments/authors_tables.py's.
 
 * Table 1 (the paper's definition): per task and variant, the best point of the seed-averaged
@@ -39,10 +39,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments import offline_report, online_report
-from experiments.authors_runs import mujoco_runs, offline_runs
+from cleanrl_alh.plumbing.eval_csv import SCORE
 from experiments.authors_tables import AUTHORS_PAGE, authors_report
-from experiments.runs import SCORE, sweep_curves, value_column
+from experiments.mujoco import report as online_report
+from experiments.offline import report as offline_report
+from experiments.shared.authors_runs import mujoco_runs, offline_runs
+from experiments.shared.runs import sweep_curves, value_column
 
 
 def main(argv=None):

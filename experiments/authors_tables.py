@@ -3,19 +3,15 @@
 
 from __future__ import annotations
 
-from experiments.authors_runs import PAPER_STEPS, SOURCE, mujoco_runs, offline_runs
-from experiments.offline_report import ALL_DATASETS, as_datasets, table3_lines, table4, table4_lines
-from experiments.online_report import p_value, table1_lines, table2_lines
-from experiments.stats import difference_test, holm_adjusted, values_at
+from experiments.mujoco.report import TABLE1_LABELS, p_value, table1_lines, table2_lines
+from experiments.offline.report import ALL_DATASETS, as_datasets, table3_lines, table4, table4_lines
+from experiments.shared.authors_runs import PAPER_STEPS, SOURCE, mujoco_runs, offline_runs
+from experiments.shared.stats import difference_test, holm_adjusted, values_at
 
 PAPER_TASKS = ["HalfCheetah-v3", "Hopper-v3", "Walker2d-v3", "Ant-v3", "Humanoid-v3", "Reacher-v2",
                "InvertedDoublePendulum-v2", "InvertedPendulum-v2"]
 PAPER_TABLE1 = ["td3-alh-a", "td3-alh-g", "td3-plain", "mbpo", "ddpg-plain", "ppo"]  # the paper's column order
 ALH_PAIRS = [(agent, mode) for agent in ("td3", "ddpg") for mode in ("alh-g", "alh-a")]
-TABLE1_LABELS = {"td3-alh-a": "ALH-a", "td3-alh-g": "ALH-g", "td3-plain": "TD3", "mbpo": "MBPO", "ddpg-plain": "DDPG",
-                 "ppo": "PPO", "ddpg-alh-a": "DDPG ALH-a", "ddpg-alh-g": "DDPG ALH-g", "td3-plain-norm": "TD3 norm",
-                 "td3-alh-a-norm-m-raw": "ALH-a norm, M raw", "td3-alh-a-norm": "ALH-a norm",
-                 "td3-plain-constant-h": "TD3 constant h"}
 # The paper's Table 4 as printed: (aggregate, setting) -> (ALH+BC, ALH) percent; its Max row is not what the
 # authors' files give (see the README), so the authors' report prints it beside the computed one.
 PAPER_TABLE4 = {("Max", "no-detach"): (36.92, 2.56), ("Max", "no-localization"): (99.43, 114.78),
@@ -37,7 +33,7 @@ def authors_report() -> str:
              "tasks are gym's v2/v3 (mujoco-py) and D4RL's -v2 datasets; a cell is the best point of the "
              "seed-averaged curve up to 1M steps, ± the std across seeds there. Where these cells and the printed "
              "tables differ, [authors_runs.md](authors_runs.md) lists it.", "",
-             f"Regenerate this page with `python experiments/aggregate.py --authors --out {AUTHORS_PAGE}`.", ""]
+             f"Regenerate this page with `python -m experiments.aggregate --authors --out {AUTHORS_PAGE}`.", ""]
     lines += table1_lines(online, PAPER_TABLE1, "Table 1: TD3 with ALH and the baselines (the paper's columns)",
                           TABLE1_LABELS.get)
     lines += ["", *table1_lines(online, ["ddpg-alh-a", "ddpg-alh-g", "ddpg-plain"],

@@ -1,13 +1,13 @@
 """Whether runs made again compute the same numbers as the committed ones: for every finished run of --rerun that
 --original also holds (same folder name: agent and scheme, or env and variant, and seed), whether their eval.csv
 files are identical, and if not, the first evaluation step where they differ, the largest difference in an episode's
-return, and, for case-study runs, each run's arrival step at s = 480 (experiments/case_study_runs.arrival_step). A
+return, and, for case-study runs, each run's arrival step at s = 480 (experiments/case_study/runs.arrival_step). A
 rerun with a shorter budget is compared on the evaluations it made (the training loop does not look at
 --total-timesteps), so a short rerun checks a long run's first steps.
 
-    python experiments/compare_reruns.py --original experiments/results/case_study_30seeds \
+    python -m experiments.compare_reruns --original experiments/results/case_study_30seeds \
         --rerun experiments/results/case_study_raw_rerun
-    python experiments/compare_reruns.py --original experiments/results/sweep_hopper-200k \
+    python -m experiments.compare_reruns --original experiments/results/sweep_hopper-200k \
         --rerun experiments/results/hopper_rerun_check
 
 Prints a markdown table, then one line per agent that counts identical runs and runs with the same arrival.
@@ -22,13 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.case_study_runs import LABELS, arrival_step, fraction_near_maximum
-from experiments.runs import EVAL, finished_runs, read_eval_states
+from cleanrl_alh.plumbing.eval_csv import EVAL_CSV, STEP, episode_returns, eval_columns, read_eval_table
+from experiments.case_study.runs import LABELS, arrival_step, fraction_near_maximum
+from experiments.shared.runs import finished_runs, read_eval_states
 
 
-def eval_rows(folder: Path) -> np.ndarray:
-    """eval.csv's rows as numbers (step, mean, std, return_0, ...)."""
-    return np.loadtxt(folder / EVAL, delimiter=",", skiprows=1, ndmin=2)
+def equal(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Elementwise equality of two columns, NaN (a row with fewer episodes than the widest) equal to NaN."""
+    return (x == y) | (np.isnan(x) & np.isnan(y))
 
 
 def run_arrival(folder: Path) -> int | None:
@@ -38,22 +39,26 @@ def run_arrival(folder: Path) -> int | None:
 
 def compare(original: Path, rerun: Path) -> dict:
     """One row: the last step compared, identical, first differing step, largest |difference| of an episode return,
-    both arrivals (None for a run that never arrives; no arrivals for sweep runs, which save no states)."""
-    a, b = eval_rows(original), eval_rows(rerun)
-    n = len(b)
-    if len(a) < n or a.shape[1] != b.shape[1] or not np.array_equal(a[:n, 0], b[:, 0]):
+    both arrivals (None for a run that never arrives; no arrivals for sweep runs, which save no states). The two
+    eval.csv files are compared column by column, by name: step, mean, std, the scores of an offline run and every
+    episode's return."""
+    columns = eval_columns(original / EVAL_CSV)
+    a, b = read_eval_table(original / EVAL_CSV), read_eval_table(rerun / EVAL_CSV)
+    n = len(b[STEP])
+    if len(a[STEP]) < n or eval_columns(rerun / EVAL_CSV) != columns or not np.array_equal(a[STEP][:n], b[STEP]):
         raise SystemExit(f"compare_reruns.py: error: {rerun} did not evaluate at {original}'s steps (or with as "
                          "many episodes); rerun with its evaluation frequency and episodes, and a budget no longer")
-    if len(a) == n:
-        identical = filecmp.cmp(original / EVAL, rerun / EVAL, shallow=False)
+    if len(a[STEP]) == n:
+        identical = filecmp.cmp(original / EVAL_CSV, rerun / EVAL_CSV, shallow=False)
     else:  # a prefix: the numbers of the evaluations both made
-        identical = np.array_equal(a[:n], b)
+        identical = all(equal(a[c][:n], b[c]).all() for c in columns)
     first, largest = None, 0.0
     if not identical:
-        differs = np.abs(a[:n, 3:] - b[:, 3:]).max(axis=1)
-        first, largest = int(b[np.argmax(differs > 0), 0]) if differs.any() else None, float(differs.max())
+        differs = ~np.all([equal(a[c][:n], b[c]) for c in columns], axis=0)
+        first = int(b[STEP][np.argmax(differs)]) if differs.any() else None
+        largest = float(np.nanmax(np.abs(episode_returns(a)[:n] - episode_returns(b))))
     case_study = (original / "eval_states.npz").is_file() and (rerun / "eval_states.npz").is_file()
-    return {"through": int(b[-1, 0]), "identical": identical, "first": first, "largest": largest,
+    return {"through": int(b[STEP][-1]), "identical": identical, "first": first, "largest": largest,
             "arrival": (run_arrival(original), run_arrival(rerun)) if case_study else None}
 
 

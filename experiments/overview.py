@@ -2,8 +2,8 @@
 the MuJoCo reports compare, ours beside the authors' runs, with Welch 95% intervals; and the case study's arrival
 rate at s = 480 by 50k per agent, with Wilson 95% intervals, ours beside the authors' where they ran the agent.
 
-    python experiments/overview.py                    # docs/overview.png from the committed results
-    python experiments/overview.py --out /tmp/overview.png --case-study DIR [DIR ...]
+    python -m experiments.overview                    # docs/overview.png from the committed results
+    python -m experiments.overview --out /tmp/overview.png --case-study DIR [DIR ...]
 
 It reads the committed results folders (sweep_halfcheetah-150k, sweep_hopper-200k, and the case-study folders given
 with --case-study; an agent found in several is taken from the first) and the authors' runs in
@@ -15,13 +15,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from experiments.authors_runs import case_study_runs, mujoco_runs
-from experiments.authors_tables import TABLE1_LABELS
-from experiments.case_study_runs import LABELS, arrivals_by, load_results
-from experiments.common import ROOT
-from experiments.figures import Style, plt, save_png
-from experiments.runs import sweep_curves
-from experiments.stats import values_at, welch_interval, wilson_interval
+from experiments.case_study.runs import LABELS, arrivals_by, load_results
+from experiments.mujoco.report import TABLE1_LABELS
+from experiments.shared.authors_runs import case_study_runs, mujoco_runs
+from experiments.shared.figures import Style, plt, save_png
+from experiments.shared.runner import ROOT
+from experiments.shared.runs import sweep_curves
+from experiments.shared.stats import values_at, welch_interval, wilson_interval
 
 RESULTS = ROOT / "experiments" / "results"
 TASKS = {"HalfCheetah-v4": ("sweep_halfcheetah-150k", "HalfCheetah-v3", [50_000, 100_000, 150_000]),

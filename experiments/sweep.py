@@ -1,13 +1,14 @@
 """MuJoCo sweep (paper Sec. 4.3, 4.4, App. B) and offline grid (App. C): env ids (or dataset ids) x agent
 variants x seeds, each run one process of td3_alh.py, ddpg_alh.py, sac_alh.py or td3_bc_alh.py, on a local
-process pool or as Ray tasks.
+process pool or as Ray tasks. The grids are experiments/mujoco/grid.py's and experiments/offline/grid.py's; this
+module is their one command line.
 
-    python experiments/sweep.py --preset small                       # this machine, under 90 min
-    python experiments/sweep.py --preset paper --backend ray --address auto --results /shared/alh
-    python experiments/aggregate.py --results experiments/results/sweep_small
-    python experiments/sweep.py --preset offline-small               # ALH+BC, ALH, TD3+BC, BC on alh-small hopper
-    python experiments/sweep.py --preset offline-paper --backend ray --address auto --results /shared/alh-offline
-    python experiments/aggregate.py --results experiments/results/sweep_offline-small   # Tables 3, 4
+    python -m experiments.sweep --preset small                       # this machine, under 90 min
+    python -m experiments.sweep --preset paper --backend ray --address auto --results /shared/alh
+    python -m experiments.aggregate --results experiments/results/sweep_small
+    python -m experiments.sweep --preset offline-small               # ALH+BC, ALH, TD3+BC, BC on alh-small hopper
+    python -m experiments.sweep --preset offline-paper --backend ray --address auto --results /shared/alh-offline
+    python -m experiments.aggregate --results experiments/results/sweep_offline-small   # Tables 3, 4
 
 Online presets (every value can be overridden by its flag):
   small: Hopper-v4 and HalfCheetah-v4; td3-plain, td3-alh-g, td3-alh-a; 2 seeds; 15k steps with
@@ -30,7 +31,7 @@ Online presets (every value can be overridden by its flag):
          time-limit truncation counted as terminal), to reproduce their numbers.
          (--no-truncation-as-terminal gives the correct bootstrapping instead.)
 
-Offline presets (App. C; datasets made by experiments/make_datasets.py or Minari's own):
+Offline presets (App. C; datasets made by experiments/offline/make_datasets.py or Minari's own):
   offline-small: alh-small/hopper/{random,medium,medium-replay}-v0; alh-bc, alh, td3-bc, bc;
          3 seeds; 10k gradient steps; evaluation every 1000 steps over 5 episodes; checkpoints
          every 5000 steps. --ablations adds the three ablations of ALH+BC and of ALH on every dataset.
@@ -67,65 +68,12 @@ import os
 import shutil
 from pathlib import Path
 
-from experiments import common
-from experiments.common import ROOT, run_all, run_dir_inside
-from experiments.runs import EVAL
+from cleanrl_alh.plumbing.eval_csv import EVAL_CSV
+from experiments.mujoco.grid import ONLINE_PRESETS, VARIANTS, build_jobs
+from experiments.offline.grid import OFFLINE_ABLATIONS, OFFLINE_METHODS, OFFLINE_PRESETS, build_offline_jobs
+from experiments.shared import runner
+from experiments.shared.runner import ROOT, run_all, run_dir_inside
 
-ABLATIONS = ("detach", "localization", "adaptation")
-ABLATION_SETTINGS = tuple(f"no-{a}" for a in ABLATIONS)  # an ablation's name in the variants and the reports
-MODES = {"plain": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"]}
-for _base in ("alh-g", "alh-a"):
-    for _ablation in ABLATIONS:
-        MODES[f"{_base}-no-{_ablation}"] = [*MODES[_base], f"--no-{_ablation}"]
-VARIANTS = {f"{agent}-{mode}": (agent, flags) for agent in ("td3", "ddpg", "sac") for mode, flags in MODES.items()}
-# The input controls of the HalfCheetah grid (docs/mujoco.md): TD3 and ALH-a on standardised observations, M reading
-# raw or standardised states, and plain TD3 given ALH's input width with a constant hypothesis.
-INPUT_VARIANTS = {"td3-plain-norm": ["--no-hypothesis", "--normalize-obs"],
-                  "td3-alh-a-norm-m-raw": ["--adaptive", "--normalize-obs", "--hypothesis-input-scale", "raw"],
-                  "td3-alh-a-norm": ["--adaptive", "--normalize-obs"],
-                  "td3-plain-constant-h": ["--no-hypothesis", "--stand-in-hypothesis", "constant"]}
-PAPER_VARIANTS = [v for v, (agent, _) in VARIANTS.items() if agent in ("td3", "ddpg")]  # the controls are not
-VARIANTS.update({variant: ("td3", flags) for variant, flags in INPUT_VARIANTS.items()})
-PAPER_ENVS = ["HalfCheetah-v4", "Hopper-v4", "Walker2d-v4", "Ant-v4", "Humanoid-v4", "Reacher-v4",
-              "InvertedDoublePendulum-v4", "InvertedPendulum-v4"]
-ONLINE_PRESETS = {
-    "small": dict(envs=["Hopper-v4", "HalfCheetah-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"],
-                  seeds=2, total_timesteps=15_000, learning_starts=5_000, eval_frequency=2_500, eval_episodes=5,
-                  truncation_as_terminal=False),
-    "halfcheetah-150k": dict(envs=["HalfCheetah-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"], seeds=5,
-                             total_timesteps=150_000, learning_starts=25_000, eval_frequency=5_000, eval_episodes=10,
-                             truncation_as_terminal=True),
-    "halfcheetah-150k-norm": dict(envs=["HalfCheetah-v4"], variants=["td3-plain", "td3-alh-a", *INPUT_VARIANTS],
-                                  seeds=10, total_timesteps=150_000, learning_starts=25_000, eval_frequency=5_000,
-                                  eval_episodes=10, truncation_as_terminal=True),
-    "hopper-200k": dict(envs=["Hopper-v4"], variants=["td3-plain", "td3-alh-g", "td3-alh-a"], seeds=5,
-                        total_timesteps=200_000, learning_starts=25_000, eval_frequency=5_000, eval_episodes=10,
-                        truncation_as_terminal=True),
-    "sac-halfcheetah-50k": dict(envs=["HalfCheetah-v4"], variants=["sac-plain", "sac-alh-a"], seeds=3,
-                                total_timesteps=50_000, learning_starts=5_000, eval_frequency=5_000, eval_episodes=10,
-                                truncation_as_terminal=False),
-    "paper": dict(envs=PAPER_ENVS, variants=PAPER_VARIANTS, seeds=10, total_timesteps=1_000_000,
-                  learning_starts=25_000, eval_frequency=5_000, eval_episodes=10, truncation_as_terminal=True),
-}
-
-# td3_bc_alh.py's flags per offline method: ALH+BC is its default
-OFFLINE_METHODS = {"alh-bc": [], "alh": ["--no-bc"], "td3-bc": ["--no-hypothesis"], "bc": ["--bc-only"],
-                   **{f"alh-bc-no-{a}": [f"--no-{a}"] for a in ABLATIONS},
-                   **{f"alh-no-{a}": ["--no-bc", f"--no-{a}"] for a in ABLATIONS}}
-OFFLINE_MAIN_METHODS = ["alh-bc", "alh", "td3-bc", "bc"]
-# the paper's Table 4 ablates both ALH+BC and ALH
-OFFLINE_ABLATIONS = [f"{base}-no-{a}" for base in ("alh-bc", "alh") for a in ABLATIONS]
-D4RL_ENVS = ["halfcheetah", "hopper", "walker2d"]
-D4RL_QUALITIES = ["random", "medium", "medium-replay", "medium-expert", "expert"]
-OFFLINE_PRESETS = {
-    "offline-small": dict(datasets=[f"alh-small/hopper/{q}-v0" for q in ("random", "medium", "medium-replay")],
-                          methods=OFFLINE_MAIN_METHODS, seeds=3, total_timesteps=10_000, eval_frequency=1_000,
-                          eval_episodes=5, checkpoint_frequency=5_000, ablations=False, ablation_envs=None),
-    "offline-paper": dict(datasets=[f"alh-d4rl/{e}/{q}-v0" for q in D4RL_QUALITIES for e in D4RL_ENVS],
-                          methods=OFFLINE_MAIN_METHODS, seeds=5, total_timesteps=1_000_000, eval_frequency=5_000,
-                          eval_episodes=10, checkpoint_frequency=50_000, ablations=True,
-                          ablation_envs=["halfcheetah"]),
-}
 PRESETS = {**ONLINE_PRESETS, **OFFLINE_PRESETS}
 # A Ray task whose worker dies (killed, out of memory, its node lost) runs again, resuming the run's checkpoint:
 # Ray's default for tasks, stated so that it stays so.
@@ -137,79 +85,7 @@ OFFLINE_ONLY = ("datasets", "methods", "ablations", "ablation_envs", "namespace"
 
 def collect_results(folder: Path) -> None:
     """Keep the evaluation file at the top of the run folder, where aggregate.py reads it."""
-    shutil.copy(run_dir_inside(folder) / EVAL, folder / EVAL)
-
-
-def seed_flags(opts, seed: int) -> list[str]:
-    """The seed and the budget, first after the method flags in every script's argv."""
-    return ["--seed", str(seed), "--total-timesteps", str(opts.total_timesteps)]
-
-
-def run_flags(opts, name: str) -> list[str]:
-    """Evaluation, threads, checkpoints and device: the same flags for every script of both grids."""
-    flags = ["--eval-frequency", str(opts.eval_frequency), "--eval-episodes", str(opts.eval_episodes),
-             "--torch-threads", str(opts.cpus_per_run), "--checkpoint-frequency", str(opts.checkpoint_frequency),
-             "--exp-name", name, "--no-progress"]
-    return [*flags, "--no-cuda"] if opts.gpus_per_run == 0 else flags
-
-
-def build_jobs(opts) -> list:
-    """(folder, argv, config) of every online run; the small preset's argv is unchanged from earlier sweeps, so
-    their finished runs are still recognised."""
-    jobs = []
-    time_limit = ["--truncation-as-terminal"] if getattr(opts, "truncation_as_terminal", False) else []
-    # seed by seed (every task and variant of seed 1, then of seed 2, ...): an interrupted grid has balanced seeds
-    for seed in range(1, opts.seeds + 1):
-        for env_id in opts.envs:
-            for variant in opts.variants:
-                agent, flags = VARIANTS[variant]
-                argv = [str(ROOT / "cleanrl_alh" / f"{agent}_alh.py"), "--env-id", env_id, *flags, *time_limit,
-                        *seed_flags(opts, seed), "--learning-starts", str(opts.learning_starts),
-                        *run_flags(opts, variant)]
-                config = {"env_id": env_id, "variant": variant, "seed": seed, "argv": argv[1:]}
-                jobs.append((opts.results / f"{env_id}__{variant}__seed{seed}", argv, config))
-    return jobs
-
-
-def with_namespace(dataset_id: str, namespace: str | None) -> str:
-    """`ns/env/name-vN` with its namespace replaced, so one grid serves alh-d4rl and Minari's mujoco datasets."""
-    if namespace is None:
-        return dataset_id
-    parts = dataset_id.split("/")
-    return "/".join([namespace, *parts[1:]] if len(parts) > 2 else [namespace, *parts])
-
-
-def dataset_env(dataset_id: str) -> str:
-    """The environment of `ns/env/name-vN` (or `env/name-vN`): what --ablation-envs selects and Table 3 groups by."""
-    parts = dataset_id.split("/")
-    return parts[-2] if len(parts) > 1 else parts[0]
-
-
-def offline_methods(opts, dataset_id: str) -> list[str]:
-    """The methods of one dataset: --methods, plus the ablations where --ablations asks for them."""
-    methods = list(opts.methods)
-    if opts.ablations and (opts.ablation_envs is None or dataset_env(dataset_id) in opts.ablation_envs):
-        methods += [m for m in OFFLINE_ABLATIONS if m not in methods]
-    return methods
-
-
-def offline_folder_name(dataset_id: str, method: str, seed: int) -> str:
-    """One run folder per dataset, method and seed; '/' cannot be part of a folder name."""
-    return f"{dataset_id.replace('/', '.')}__{method}__seed{seed}"
-
-
-def build_offline_jobs(opts) -> list:
-    """(folder, argv, config) of every run of td3_bc_alh.py in the offline grid."""
-    jobs = []
-    for dataset in opts.datasets:
-        dataset_id = with_namespace(dataset, opts.namespace)
-        for method in offline_methods(opts, dataset_id):
-            for seed in range(1, opts.seeds + 1):
-                argv = [str(ROOT / "cleanrl_alh" / "td3_bc_alh.py"), "--dataset-id", dataset_id,
-                        *OFFLINE_METHODS[method], *seed_flags(opts, seed), *run_flags(opts, method)]
-                config = {"dataset_id": dataset_id, "method": method, "seed": seed, "argv": argv[1:]}
-                jobs.append((opts.results / offline_folder_name(dataset_id, method, seed), argv, config))
-    return jobs
+    shutil.copy(run_dir_inside(folder) / EVAL_CSV, folder / EVAL_CSV)
 
 
 def run_on_ray(jobs, opts) -> list:
@@ -222,13 +98,13 @@ def run_on_ray(jobs, opts) -> list:
         system_config = {"worker_niceness": 0} if opts.address is None else None
         ray.init(address=opts.address, runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}},
                  _system_config=system_config)
-    cloudpickle.register_pickle_by_value(common)  # workers need no import path for the runner
+    cloudpickle.register_pickle_by_value(runner)  # workers need no import path for the runner
 
     @ray.remote(num_cpus=opts.cpus_per_run, num_gpus=opts.gpus_per_run, max_retries=RAY_TASK_RETRIES)
     def remote_run(job):
-        return common.run_one(*job, finish=collect_results)
+        return runner.run_one(*job, finish=collect_results)
 
-    todo = [job for job in jobs if not common.is_done(job[0], job[2])]
+    todo = [job for job in jobs if not runner.is_done(job[0], job[2])]
     print(f"{len(jobs) - len(todo)} of {len(jobs)} runs already finished; submitting {len(todo)} Ray tasks",
           flush=True)
     pending = {remote_run.remote(job): job for job in todo}
@@ -237,7 +113,7 @@ def run_on_ray(jobs, opts) -> list:
         ready, _ = ray.wait(list(pending), num_returns=1)
         folder, code = ray.get(ready[0])
         del pending[ready[0]]
-        common.report(folder, code, len(todo) - len(pending), len(todo))
+        runner.report(folder, code, len(todo) - len(pending), len(todo))
         if code not in (0, None):
             failed.append(folder)
     return failed
@@ -325,7 +201,7 @@ def main(argv=None):
         failed = run_all(jobs, opts.jobs, finish=collect_results)
     if failed:
         raise SystemExit(f"sweep.py: error: {len(failed)} runs failed: " + ", ".join(f.name for f in failed))
-    print(f"done; aggregate with: python experiments/aggregate.py --results {opts.results}")
+    print(f"done; aggregate with: python -m experiments.aggregate --results {opts.results}")
 
 
 if __name__ == "__main__":

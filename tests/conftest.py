@@ -1,4 +1,5 @@
 import ast
+import importlib
 import os
 import re
 import shutil
@@ -15,7 +16,6 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from alh_wrappers import HypothesisModel
-from experiments.common import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -82,7 +82,7 @@ class NaNRewardEnv(gym.Env):
 
 @pytest.fixture(scope="session")
 def td3():
-    return load_script("td3_alh")
+    return importlib.import_module("cleanrl_alh.td3_alh")
 
 
 ONLINE_SCRIPTS = ["td3_alh", "ddpg_alh", "sac_alh"]
@@ -91,7 +91,7 @@ ONLINE_SCRIPTS = ["td3_alh", "ddpg_alh", "sac_alh"]
 @pytest.fixture(scope="module", params=ONLINE_SCRIPTS)
 def script(request):
     """Each online agent script in turn, loaded as a module: for what the three must hold alike."""
-    return load_script(request.param)
+    return importlib.import_module(f"cleanrl_alh.{request.param}")
 
 
 def field_docstrings(script: Path, class_name: str = "Args") -> dict[str, str]:

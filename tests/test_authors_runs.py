@@ -4,7 +4,11 @@ Tables 1 to 4 rebuilt from them by our own aggregation code, and the side-by-sid
 import numpy as np
 import pytest
 
-from experiments import aggregate, authors_runs, authors_tables, offline_report, online_report, sweep
+from experiments import aggregate, authors_tables
+from experiments.mujoco import report as online_report
+from experiments.offline import grid as offline_grid
+from experiments.offline import report as offline_report
+from experiments.shared import authors_runs, grids
 from tests.conftest import ROOT
 
 # The paper's Table 1 as printed: task -> (ALH-a, ALH-g, TD3, MBPO, DDPG, PPO), each (mean, std).
@@ -66,7 +70,7 @@ def test_mujoco_loader_gives_ten_seeds_to_1m_steps_under_our_variant_names(mujoc
     assert set(authors_tables.PAPER_TASKS) <= set(mujoco)
     assert set(mujoco["HalfCheetah-v3"]) == {"td3-plain", "td3-alh-g", "td3-alh-a", "ddpg-plain", "ddpg-alh-g",
                                              "ddpg-alh-a", "ppo", "mbpo", *[f"td3-alh-{m}-no-{a}" for m in "ga"
-                                                                            for a in sweep.ABLATIONS]}
+                                                                            for a in grids.ABLATIONS]}
     seeds = mujoco["Hopper-v3"]["td3-alh-g"]
     assert sorted(seeds) == list(range(10))
     steps, returns = seeds[0]
@@ -80,10 +84,10 @@ def test_mujoco_loader_gives_ten_seeds_to_1m_steps_under_our_variant_names(mujoc
 
 def test_offline_loader_names_datasets_and_methods_as_ours(offline):
     assert len(offline) == 15 and all(d.startswith("d4rl/") and d.endswith("-v2") for d in offline)
-    assert sweep.dataset_env("d4rl/hopper/medium-replay-v2") == "hopper"
+    assert offline_grid.dataset_env("d4rl/hopper/medium-replay-v2") == "hopper"
     halfcheetah = offline["d4rl/halfcheetah/medium-v2"]
     assert set(halfcheetah) == {"alh-bc", "alh", "td3-bc", "bc", *[f"{b}-no-{a}" for b in ("alh-bc", "alh")
-                                                                   for a in sweep.ABLATIONS]}
+                                                                   for a in grids.ABLATIONS]}
     assert set(offline["d4rl/hopper/medium-v2"]) == {"alh-bc", "alh", "td3-bc", "bc"}
     steps, scores = halfcheetah["alh-bc"][4]
     assert len(halfcheetah["alh-bc"]) == 5 and steps[-1] == 1_000_000 and len(scores) == 201
@@ -143,9 +147,9 @@ def test_table4_average_row_is_the_papers_and_its_max_row_is_what_the_readme_lis
     # The printed Max row (36.92, 99.43, 101.43 / 2.56, 114.78, 100.63) is not what the files give with the
     # definition that reproduces the Average row: the README lists these numbers beside the printed ones.
     files = {base: offline_report.table4(offline, base)[offline_report.ALL_DATASETS] for base in ("alh-bc", "alh")}
-    assert [files["alh-bc"][("Max", f"no-{a}")] for a in sweep.ABLATIONS] == pytest.approx(
+    assert [files["alh-bc"][("Max", f"no-{a}")] for a in grids.ABLATIONS] == pytest.approx(
         [41.60, 99.37, 99.05], abs=HALF_CENT)
-    assert [files["alh"][("Max", f"no-{a}")] for a in sweep.ABLATIONS] == pytest.approx(
+    assert [files["alh"][("Max", f"no-{a}")] for a in grids.ABLATIONS] == pytest.approx(
         [8.95, 93.06, 99.28], abs=HALF_CENT)
 
 
@@ -166,7 +170,7 @@ def test_the_committed_page_is_what_the_authors_command_writes():
     name = authors_tables.AUTHORS_PAGE
     page = (ROOT / name).read_text()
     assert page == authors_tables.authors_report(), (
-        f"{name} is stale: python experiments/aggregate.py --authors --out {name}")
+        f"{name} is stale: python -m experiments.aggregate --authors --out {name}")
     for cell in ("| HalfCheetah-v3 | 7924.09 ± 636.61 | 8508.09 ± 610.20 |",  # Table 1, the paper's ALH-a and ALH-g
                  "| Hopper-v3 | 3431.29 ± 162.91 | 3439.50 ± 145.63 |",
                  "| Avg all | 74.63 | 25.81 | 76.80 | 64.12 |",  # Table 3's Avg All
@@ -174,7 +178,7 @@ def test_the_committed_page_is_what_the_authors_command_writes():
         assert cell in page, cell
     # the header says where the data come from and how to regenerate the page
     assert "(../experiments/reference/authors/README.md)" in page
-    assert f"`python experiments/aggregate.py --authors --out {authors_tables.AUTHORS_PAGE}`" in page
+    assert f"`python -m experiments.aggregate --authors --out {authors_tables.AUTHORS_PAGE}`" in page
 
 
 def seeds(*curves, steps=(0, 50, 100)):
@@ -220,4 +224,4 @@ def test_side_by_side_offline_table_on_hand_made_runs():
     assert ("| alh-small/hopper/medium-v0 | TD3+BC | 20.00 ± 10.00 | d4rl/hopper/medium-v2 | 80.00 ± 10.00 "
             "| 80.00 ± 10.00 (step 100) |") in lines
     assert any("Their datasets are D4RL's -v2" in line for line in lines)
-    assert authors_runs.authors_dataset("alh-small/walker2d/medium-v0", authors) is None
+    assert offline_grid.authors_dataset("alh-small/walker2d/medium-v0", authors) is None

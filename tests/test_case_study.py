@@ -1,3 +1,4 @@
+import importlib
 import json
 import math
 import shutil
@@ -7,17 +8,13 @@ import pytest
 import torch
 
 from envs import value_curve
-from experiments import (
-    case_study,
-    case_study_figures,
-    case_study_report,
-    case_study_runs,
-    common,
-    figures,
-    plot_case_study,
-    stats,
-)
-from experiments import runs as runs_module
+from experiments.case_study import figures as case_study_figures
+from experiments.case_study import plot as plot_case_study
+from experiments.case_study import report as case_study_report
+from experiments.case_study import run as case_study
+from experiments.case_study import runs as case_study_runs
+from experiments.shared import figures, runner, stats
+from experiments.shared import runs as runs_module
 from tests.conftest import episode_states
 
 FILES_WRITTEN = ["authors_curves.png", "eval_returns.png", "results.md", "state_distribution_bias.png",
@@ -119,12 +116,12 @@ def test_reuse_copies_only_runs_finished_with_the_same_config_and_ignores_output
         old_config = {**config, "argv": [a for a in config["argv"] if a != "--save-value-curves"]}
         (source / folder.name / "runs").mkdir(parents=True)
         (source / folder.name / "eval.csv").write_text("step,mean\n")
-        common.mark_done(source / folder.name, old_config, wall_s=12.0)
+        runner.mark_done(source / folder.name, old_config, wall_s=12.0)
     other = {**new_jobs[1][2], "argv": old_argv}  # same folder name, another run: not reused
-    common.mark_done(source / new_jobs[1][0].name, other)
+    runner.mark_done(source / new_jobs[1][0].name, other)
     assert case_study.reuse_finished(new_jobs, [source]) == 1
     reused = new_jobs[0][0]
-    assert common.is_done(reused, new_jobs[0][2]) and (reused / "eval.csv").is_file()
+    assert runner.is_done(reused, new_jobs[0][2]) and (reused / "eval.csv").is_file()
     assert not (reused / "runs").exists()  # checkpoints stay behind
     assert not new_jobs[1][0].exists()
 
@@ -249,18 +246,18 @@ def test_a_resumed_run_records_the_provenance_of_each_part(tmp_path, monkeypatch
     folder.mkdir()
     revisions = iter([{"commit": "aaa", "clean": True}, {"commit": "bbb", "clean": False},
                       {"commit": "bbb", "clean": False}])
-    monkeypatch.setattr(common, "provenance", lambda: next(revisions))
-    common.record_part(folder)  # the first invocation, interrupted
-    common.record_part(folder)  # the one that resumed it, on other code
-    common.mark_done(folder, {"seed": 1}, wall_s=3.0, resumed=True)
+    monkeypatch.setattr(runner, "provenance", lambda: next(revisions))
+    runner.record_part(folder)  # the first invocation, interrupted
+    runner.record_part(folder)  # the one that resumed it, on other code
+    runner.mark_done(folder, {"seed": 1}, wall_s=3.0, resumed=True)
     done = json.loads((folder / "done.json").read_text())
     assert done["parts"] == [{"commit": "aaa", "clean": True}, {"commit": "bbb", "clean": False}]
     assert done["provenance"]["commit"] == "bbb"
-    assert common.is_done(folder, {"seed": 1})  # the parts are no part of the run's identity
+    assert runner.is_done(folder, {"seed": 1})  # the parts are no part of the run's identity
 
 
 def write_fake_run(results, agent, scheme, seed, near_counts, ret, stopped=None, provenance=None):
-    """A finished run folder as case_study.py leaves it: at each step, 10 evaluation episodes of 1 state each
+    """A finished run folder as case_study/run.py leaves it: at each step, 10 evaluation episodes of 1 state each
     (with ``provenance``, as runs since it is recorded leave it: 2 states each, the first with its action, +1 at
     480 and -1 at 240); ``stopped``: the step at which the run stopped on a non-finite loss (it has the
     evaluations before it)."""
@@ -367,7 +364,7 @@ def test_tables_on_a_hand_made_results_folder(fake_results):
 
 
 def fake_authors_run(seed, near_counts, ret, peak):
-    """A run dict as experiments/authors_runs.py builds them, evaluated at 0 and at every step of STEPS and 600."""
+    """A run dict as experiments/shared/authors_runs.py builds them, evaluated at 0, at every step of STEPS and 600."""
     steps = [0, *STEPS, 600]
     return {"seed": seed, "steps": np.array(steps), "returns": np.full(len(steps), ret),
             "near": dict(zip(steps, [k / 10 for k in near_counts], strict=True)), "value_peak": {400: peak},
@@ -450,16 +447,16 @@ def test_sac_agents_run_sac_alh_and_the_td3_argv_is_unchanged(tmp_path):
 
 
 def test_record_value_curve_loads_the_critics_of_the_script_that_made_the_run(tmp_path, monkeypatch):
-    sac = common.load_script("sac_alh")
-    loaded = []
-    monkeypatch.setattr(case_study, "load_script", lambda name: loaded.append(name) or common.load_script(name))
+    sac = importlib.import_module("cleanrl_alh.sac_alh")
+    loaded, import_module = [], importlib.import_module
+    monkeypatch.setattr(importlib, "import_module", lambda name: loaded.append(name) or import_module(name))
     folder = tmp_path / "sac-alh-a__non-bias__seed1"
     sac.main(sac.Args(env_id="MultiNormEnv-v0", adaptive=True, total_timesteps=200, learning_starts=100,
                       batch_size=32, buffer_size=1000, hidden_dim=16, hypothesis_hidden_dim=16, eval_frequency=100,
                       eval_episodes=1, save_model=True, save_value_curves=True, progress=False, cuda=False,
                       runs_dir=str(folder / "runs")))
     case_study.record_value_curve(folder)
-    assert loaded == ["sac_alh"]
+    assert [name for name in loaded if name.startswith("cleanrl_alh.")] == ["cleanrl_alh.sac_alh"]
     with np.load(folder / "value_curve.npz") as v, np.load(folder / "value_curves.npz") as every:
         assert every["steps"].tolist() == [100, 200]
         np.testing.assert_allclose(every["raw"][-1], v["raw"], rtol=1e-6)  # SAC's soft Q networks, 16 wide
@@ -627,7 +624,7 @@ def test_compare_reruns_finds_identical_and_changed_runs(tmp_path, capsys):
 
 
 def test_an_agent_in_two_results_folders_is_refused_unless_left_out(tmp_path):
-    """plot_case_study.py counts no run twice: an agent and scheme in two --results folders is an error, except
+    """case_study/plot.py counts no run twice: an agent and scheme in two --results folders is an error, except
     where --agents leaves that agent out of the report."""
     first, second = tmp_path / "first", tmp_path / "second"
     for folder in (first, second):

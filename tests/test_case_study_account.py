@@ -1,11 +1,11 @@
-"""experiments/case_study_account.py on hand-made run folders: family W with its Holm-adjusted p, test C on the fresh
+"""experiments/case_study/account.py on hand-made run folders: family W with its Holm-adjusted p, test C on the fresh
 seeds, the arriving seeds two arms share, and the hypothesis measures' table and figure."""
 
 import json
 
 from scipy import stats
 
-from experiments import case_study_account as account
+from experiments.case_study import account
 from tests.test_case_study import write_fake_run
 
 ARRIVES, STAYS = [10, 10, 10, 10], [0, 0, 0, 0]  # near-480 counts of 10 at each evaluation

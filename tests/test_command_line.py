@@ -13,8 +13,11 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from cleanrl_alh import run_plumbing
-from cleanrl_alh.run_plumbing import ConfigError, open_writer, parse_command_line, save_atomically
+from cleanrl_alh.plumbing import run
+from cleanrl_alh.plumbing.command_line import parse_command_line
+from cleanrl_alh.plumbing.errors import ConfigError
+from cleanrl_alh.plumbing.files import save_atomically
+from cleanrl_alh.plumbing.run import open_writer
 from tests.conftest import ONLINE_SCRIPTS, ROOT, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -48,7 +51,7 @@ def interrupted_run(script, tmp_path, monkeypatch, **overrides):
 
     with monkeypatch.context() as patch:
         patch.setattr(script, "evaluate", stopping)
-        patch.setattr(run_plumbing, "open_writer", recorded_writer)
+        patch.setattr(run, "open_writer", recorded_writer)
         with pytest.raises(KeyboardInterrupt):
             script.main(args)
     # the interpreter's exit flushes and closes it after a real Ctrl-C; here the test process goes on, and a
@@ -199,21 +202,36 @@ def test_infinite_floats_are_refused(script, tmp_path, bad):
             script.check_args(tiny_args(script, tmp_path, **{name: bad}))
 
 
-def test_evaluate_checkpoint_checks_its_flags_and_refuses_files_of_another_version(script, tmp_path):
+def test_evaluate_model_checks_its_flags_and_refuses_files_of_another_version(script, tmp_path):
     script.main(tiny_args(script, tmp_path, save_model=True))
     model_file = next(run_dir_of(tmp_path).glob("*.cleanrl_model"))
     with pytest.raises(ConfigError, match="--eval-episodes must be positive, got 0"):
-        script.evaluate_checkpoint(script.Args(evaluate_checkpoint=str(model_file), eval_episodes=0, cuda=False))
+        script.evaluate_model(script.Args(evaluate_model=str(model_file), eval_episodes=0, cuda=False))
     with pytest.raises(ConfigError, match="--seed must be in"):
-        script.evaluate_checkpoint(script.Args(evaluate_checkpoint=str(model_file), seed=-1, cuda=False))
+        script.evaluate_model(script.Args(evaluate_model=str(model_file), seed=-1, cuda=False))
     saved = torch.load(model_file, weights_only=True)
     saved["actor"]["fc1.weight"] = saved["actor"]["fc1.weight"][:, :-1]  # a layout this version does not have
     saved["args"]["a_flag_of_another_version"] = 1
     other = tmp_path / "other_version.cleanrl_model"
     torch.save(saved, other)
     with pytest.raises(ConfigError, match="does not fit the networks of this .* another version") as error:
-        script.evaluate_checkpoint(script.Args(evaluate_checkpoint=str(other), eval_episodes=1, cuda=False))
+        script.evaluate_model(script.Args(evaluate_model=str(other), eval_episodes=1, cuda=False))
     assert "\n" not in str(error.value)
+
+
+def test_evaluate_model_refuses_flags_that_would_do_nothing_and_the_old_spelling(script, tmp_path):
+    """The one rule of the four scripts (td3_bc_alh.py's is tested with it): beside --evaluate-model only the flags
+    the evaluation reads may be given; the old --evaluate-checkpoint points to the new name."""
+    script.main(tiny_args(script, tmp_path, save_model=True))
+    model_file = str(next(run_dir_of(tmp_path).glob("*.cleanrl_model")))
+    with pytest.raises(ConfigError, match=r"^--evaluate-model takes the model's flags from its file, so --batch-size, "
+                                          r"--no-detach cannot apply; drop them\.$"):
+        script.evaluate_model(script.Args(evaluate_model=model_file, batch_size=3, detach=False, cuda=False))
+    returns = script.evaluate_model(script.Args(evaluate_model=model_file, eval_episodes=1, seed=5, cuda=False,
+                                                torch_threads=1, progress=False, adaptation=False))
+    assert len(returns) == 1
+    with pytest.raises(ConfigError, match=r"^--evaluate-checkpoint is now --evaluate-model \(it takes a model file"):
+        parse_command_line(script.Args, name_of(script), ["--evaluate-checkpoint", model_file])
 
 
 @pytest.mark.parametrize("umask", [0o022, 0o002])

@@ -3,6 +3,7 @@ state and replay tensor there, the saved model evaluated on GPU and on CPU, and 
 evaluations match the uninterrupted one. Marked ``cuda`` and skipped without a CUDA device: run them with
 ``pytest -m cuda`` (benchmarks/gpu_check.sh does)."""
 
+import importlib
 import warnings
 
 import minari
@@ -11,7 +12,6 @@ import pytest
 import torch
 import tyro
 
-from experiments.common import load_script
 from tests.conftest import ROOT, run_dir_of
 from tests.test_td3_bc_alh import DATASET, REF, SMALL_HYPOTHESIS, buffers, random_hopper_episodes
 from tests.test_td3_bc_alh import TINY as BC_TINY
@@ -83,7 +83,7 @@ def eval_returns(run_dir):
 @pytest.mark.parametrize("variant", VARIANTS)
 @pytest.mark.parametrize("name", ONLINE)
 def test_online_script_trains_on_the_gpu_with_every_tensor_there(name, variant, tmp_path, monkeypatch, adams):
-    script = load_script(name)
+    script = importlib.import_module(f"cleanrl_alh.{name}")
     sampled = []
     sample = script.ReplayBuffer.sample
 
@@ -99,14 +99,14 @@ def test_online_script_trains_on_the_gpu_with_every_tensor_there(name, variant, 
     model_file = next(run_dir_of(tmp_path).glob("*.cleanrl_model"))
     assert_trained_on_cuda(adams, model_file)
     for cuda in (True, False):  # the GPU's model file evaluates on the GPU and on a CPU
-        returns = script.evaluate_checkpoint(script.Args(evaluate_checkpoint=str(model_file), eval_episodes=1,
+        returns = script.evaluate_model(script.Args(evaluate_model=str(model_file), eval_episodes=1,
                                                          cuda=cuda))
         assert len(returns) == 1 and np.isfinite(returns).all()
 
 
 @pytest.mark.parametrize("name", ONLINE)
 def test_online_resume_on_the_gpu_matches_the_uninterrupted_run(name, tmp_path):
-    script = load_script(name)
+    script = importlib.import_module(f"cleanrl_alh.{name}")
     common = dict(TINY, adaptive=True, total_timesteps=400, learning_starts=150, save_model=False)
     script.main(script.Args(**common, runs_dir=str(tmp_path / "full")))
     script.main(script.Args(**{**common, "total_timesteps": 250}, checkpoint_frequency=250,
@@ -136,7 +136,7 @@ def minari_root(tmp_path_factory):
 @pytest.fixture
 def bc(minari_root, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(minari_root))
-    return load_script("td3_bc_alh")
+    return importlib.import_module("cleanrl_alh.td3_bc_alh")
 
 
 def bc_args(bc, runs_dir, *flags):
@@ -164,7 +164,7 @@ def test_offline_script_trains_on_the_gpu_with_every_tensor_there(bc, tmp_path, 
     model_file = next(run_dir_of(tmp_path).glob("*.cleanrl_model"))
     assert_trained_on_cuda(adams, model_file)
     for cuda in ("--cuda", "--no-cuda"):
-        returns = bc.evaluate_checkpoint(tyro.cli(bc.Args, args=["--evaluate-checkpoint", str(model_file),
+        returns = bc.evaluate_model(tyro.cli(bc.Args, args=["--evaluate-model", str(model_file),
                                                                  "--eval-episodes", "1", cuda]))
         assert len(returns) == 1 and np.isfinite(returns).all()
 

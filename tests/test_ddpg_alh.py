@@ -8,14 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from cleanrl_alh.run_plumbing import ConfigError
+from cleanrl_alh.plumbing.errors import ConfigError
 from tests.conftest import (
     ROOT,
     CommandLine,
     NaNRewardEnv,
     episode_states,
     field_docstrings,
-    load_script,
     read_eval_csv,
     run_dir_of,
     scalars,
@@ -32,7 +31,7 @@ CRITIC_UPDATES, ACTOR_UPDATES, WEAK_MODEL_UPDATES = 200, 100, 20
 
 @pytest.fixture(scope="module")
 def ddpg():
-    return load_script("ddpg_alh")
+    return importlib.import_module("cleanrl_alh.ddpg_alh")
 
 
 def tiny_args(ddpg, tmp_path, **overrides):
@@ -49,13 +48,13 @@ def adam_steps(optimizer_state):
 
 def test_script_is_standalone():
     """A researcher copies ddpg_alh.py alone into a project with this distribution installed: from here it
-    may import only the plug-in (alh_wrappers) and the shared run plumbing (run_plumbing), which imports the
+    may import only the plug-in (alh_wrappers) and the shared run plumbing (cleanrl_alh.plumbing), which imports the
     project's envs package only for MultiNormEnv-v0, so that the copy runs beside a project's own envs package."""
     tree = ast.parse(SCRIPT.read_text())
     modules = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
     modules |= {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
     ours = {m for m in modules if m.split(".")[0] in {"alh_wrappers", "envs", "cleanrl_alh", "td3_alh", "tests"}}
-    assert ours == {"alh_wrappers", "cleanrl_alh.run_plumbing"}
+    assert {m for m in ours if not m.startswith("cleanrl_alh.plumbing.")} == {"alh_wrappers"}
 
 
 def test_args_are_cleanrl_ddpg_defaults_without_td3_fields(ddpg):
@@ -278,23 +277,23 @@ def trained(ddpg, tmp_path_factory, cli):
     runs = tmp_path_factory.mktemp("trained")
     ddpg.main(tiny_args(ddpg, runs, total_timesteps=200, adaptive=True, checkpoint_frequency=200))
     run = run_dir_of(runs)
-    cli.submit("evaluate", "--evaluate-checkpoint", str(run / "ddpg_alh.cleanrl_model"), "--eval-episodes", "2",
+    cli.submit("evaluate", "--evaluate-model", str(run / "ddpg_alh.cleanrl_model"), "--eval-episodes", "2",
                "--no-cuda")
     return run / "ddpg_alh.cleanrl_model", run / "checkpoint.pt"
 
 
-def test_evaluate_checkpoint_reports_mean_and_std(ddpg, trained, capsys):
+def test_evaluate_model_reports_mean_and_std(ddpg, trained, capsys):
     model_path, ckpt_path = trained
-    adaptive = ddpg.evaluate_checkpoint(ddpg.Args(evaluate_checkpoint=str(model_path), eval_episodes=3, cuda=False))
-    fixed = ddpg.evaluate_checkpoint(ddpg.Args(evaluate_checkpoint=str(model_path), eval_episodes=3,
+    adaptive = ddpg.evaluate_model(ddpg.Args(evaluate_model=str(model_path), eval_episodes=3, cuda=False))
+    fixed = ddpg.evaluate_model(ddpg.Args(evaluate_model=str(model_path), eval_episodes=3,
                                                adaptation=False, cuda=False))
     out = capsys.readouterr().out
     assert "adaptive h'" in out and "fixed h_0" in out
     assert f"mean return {np.mean(adaptive):.2f} +- {np.std(adaptive):.2f}" in out
     assert len(adaptive) == len(fixed) == 3
-    # a training checkpoint holds pickled envs: --evaluate-checkpoint loads only safe model files
+    # a training checkpoint holds pickled envs: --evaluate-model loads only safe model files
     with pytest.raises(ConfigError, match="holds pickled objects .* --save-model"):
-        ddpg.evaluate_checkpoint(ddpg.Args(evaluate_checkpoint=str(ckpt_path), eval_episodes=3, cuda=False))
+        ddpg.evaluate_model(ddpg.Args(evaluate_model=str(ckpt_path), eval_episodes=3, cuda=False))
 
 
 def test_nan_loss_stops_with_loss_name_and_step_and_keeps_checkpoint(ddpg, tmp_path):
@@ -321,9 +320,9 @@ def test_corrupt_or_missing_checkpoint_for_evaluation_is_a_clear_error(ddpg, tmp
     bad = tmp_path / "checkpoint.pt"
     bad.write_bytes(b"\x00not a checkpoint at all")
     with pytest.raises(ConfigError, match="the file is corrupt or not a checkpoint"):
-        ddpg.evaluate_checkpoint(ddpg.Args(evaluate_checkpoint=str(bad), cuda=False))
+        ddpg.evaluate_model(ddpg.Args(evaluate_model=str(bad), cuda=False))
     with pytest.raises(ConfigError, match="does not exist"):
-        ddpg.evaluate_checkpoint(ddpg.Args(evaluate_checkpoint=str(tmp_path / "missing.pt"), cuda=False))
+        ddpg.evaluate_model(ddpg.Args(evaluate_model=str(tmp_path / "missing.pt"), cuda=False))
 
 
 def test_non_positive_values_are_caught_in_process(ddpg, tmp_path):
@@ -372,7 +371,7 @@ def test_bad_flags_end_with_one_clear_sentence(cli, case):
     assert line.startswith("ddpg_alh.py: error: ") and BAD_FLAGS[case][1] in line, result.stderr
 
 
-def test_evaluate_checkpoint_from_the_command_line(cli, trained):
+def test_evaluate_model_from_the_command_line(cli, trained):
     result = cli.result("evaluate")
     assert result.returncode == 0, result.stderr
     assert re.search(r"MultiNormEnv-v0, 2 episodes, adaptive h': mean return -?\d+\.\d+ \+- \d+\.\d+",

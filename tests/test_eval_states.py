@@ -4,7 +4,7 @@ action executed at each of its steps and, for an agent with hypotheses, the norm
 import numpy as np
 import pytest
 
-from experiments.plot_case_study import read_eval_states
+from experiments.shared.runs import read_eval_states
 from tests.conftest import episode_states, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,

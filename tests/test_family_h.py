@@ -1,9 +1,9 @@
-"""experiments/family_h.py on hand-made sweep runs: the differences, the exact permutation p and Holm over the
+"""experiments/mujoco/family_h.py on hand-made sweep runs: the differences, the exact permutation p and Holm over the
 comparisons made."""
 
 import json
 
-from experiments import family_h
+from experiments.mujoco import family_h
 
 
 def fake_sweep_run(results, variant, seed, value):

@@ -1,4 +1,4 @@
-"""Every kind of figure that experiments/aggregate.py and experiments/plot_case_study.py draw, from small hand-made
+"""Every kind of figure that experiments/aggregate.py and experiments/case_study/plot.py draw, from small hand-made
 results folders: each text (titles, suptitle, axis and tick labels, legend entries) lies inside the canvas and
 overlaps no other text, at a size readable at the figure's about 900 pixels of width, and every legend lies outside
 every panel, where it hides no curve."""
@@ -10,7 +10,11 @@ import matplotlib.pyplot as plt
 import pytest
 from matplotlib.text import Text
 
-from experiments import aggregate, case_study_figures, overview, plot_case_study, sweep_figures
+from experiments import aggregate, overview
+from experiments.case_study import figures as case_study_figures
+from experiments.case_study import plot as plot_case_study
+from experiments.offline import figures as offline_figures
+from experiments.shared import sweep_figures
 from tests.test_case_study import FAKE_RUNS, write_fake_run
 from tests.test_offline_sweep import ABLATED, CURVES, write_curves
 from tests.test_offline_sweep import write_run as write_offline_run
@@ -25,7 +29,7 @@ KEYED = ("curves_", "ablations_", "offline_", "value_curves", "authors_curves", 
 def figures(monkeypatch):
     """{file name: figure} of every figure the plotting code saves, kept open instead of written."""
     drawn = {}
-    for module in (sweep_figures, case_study_figures, overview):  # the ones that write figures, by save_png
+    for module in (sweep_figures, offline_figures, case_study_figures, overview):  # the ones that write figures
         monkeypatch.setattr(module, "save_png", lambda fig, path, style: drawn.setdefault(path.name, (fig, style.dpi)))
     yield drawn
     for fig, _ in drawn.values():

@@ -9,7 +9,8 @@ import torch
 
 import envs  # noqa: F401  (registers MultiNormEnv-v0)
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
-from cleanrl_alh.run_plumbing import BoundedObsScaling, ConfigError, HypothesisInput, hypothesis_input
+from cleanrl_alh.plumbing.errors import ConfigError
+from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling, HypothesisInput, hypothesis_input
 from tests.conftest import UNAVOIDABLE_CHECK_ENV_WARNINGS, check_env_strict, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -123,7 +124,7 @@ def test_checkpoints_resume_with_the_choice_and_refuse_another(script, tmp_path)
 def test_a_model_file_is_evaluated_with_the_states_its_m_read(script, tmp_path):
     script.main(tiny_args(script, tmp_path, scale_bounded_obs=True, hypothesis_input_scale="raw", save_model=True))
     model_file = str(next(run_dir_of(tmp_path).glob("*.cleanrl_model")))
-    returns = script.evaluate_checkpoint(script.Args(evaluate_checkpoint=model_file, eval_episodes=3, cuda=False))
+    returns = script.evaluate_model(script.Args(evaluate_model=model_file, eval_episodes=3, cuda=False))
     saved = torch.load(model_file, weights_only=True)
     assert saved["args"]["hypothesis_input_scale"] == "raw"
     env = gym.make("MultiNormEnv-v0")

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from experiments import common, sweep
+from experiments import sweep
+from experiments.shared import runner
 
 # 1200 updates after the first checkpoint (step 300): time enough to kill the worker while the run goes on
 GRID = ["--envs", "MultiNormEnv-v0", "--variants", "td3-plain", "td3-alh-a", "--seeds", "1",
@@ -92,19 +93,19 @@ def lock_is_free(path: Path) -> bool:
 
 def test_a_training_process_dies_with_the_runner_that_started_it(tmp_path):
     folder = tmp_path / "MultiNormEnv-v0__td3-plain__seed1"
-    runner = subprocess.Popen([sys.executable, "-c", "from pathlib import Path\nfrom experiments import common\n"
-                               f"common.run_one(Path({str(folder)!r}), ['-c', 'import time; time.sleep(120)'], {{}})"])
-    (training,) = wait_for(lambda: [pid for pid, info in processes().items() if info[0] == runner.pid])
+    parent = subprocess.Popen([sys.executable, "-c", "from pathlib import Path\nfrom experiments.shared import runner\n"
+                               f"runner.run_one(Path({str(folder)!r}), ['-c', 'import time; time.sleep(120)'], {{}})"])
+    (training,) = wait_for(lambda: [pid for pid, info in processes().items() if info[0] == parent.pid])
     try:
         assert not lock_is_free(tmp_path / f".{folder.name}.lock")  # the run is running
-        runner.kill()  # SIGKILL: no chance to clean up
-        runner.wait()
+        parent.kill()  # SIGKILL: no chance to clean up
+        parent.wait()
         assert wait_for(lambda: not alive(training), 5), "the training process outlived its runner"
     finally:
         if alive(training):
             os.kill(training, signal.SIGKILL)
     assert lock_is_free(tmp_path / f".{folder.name}.lock")  # the run can be resumed now
-    assert not common.is_done(folder, {})
+    assert not runner.is_done(folder, {})
 
 
 def test_a_run_whose_ray_worker_dies_is_retried_and_resumes_from_its_checkpoint(tmp_path, capsys, monkeypatch):

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import envs  # noqa: F401  (registers MultiNormEnv-v0)
-from cleanrl_alh.run_plumbing import ObsNormalization, hypothesis_input, obs_map
+from cleanrl_alh.plumbing.obs_maps import ObsNormalization, hypothesis_input, obs_map
 from tests.conftest import read_eval_csv, run_dir_of
 
 TINY = dict(env_id="Hopper-v4", total_timesteps=300, learning_starts=150, batch_size=32, buffer_size=1000,
@@ -69,7 +69,7 @@ def test_a_model_file_evaluates_with_the_runs_statistics(script, tmp_path):
     script.main(tiny_args(script, tmp_path, save_model=True))
     run = run_dir_of(tmp_path)
     path = next(run.glob("*.cleanrl_model"))
-    from_file = script.evaluate_checkpoint(script.Args(evaluate_checkpoint=str(path), eval_episodes=2, cuda=False))
+    from_file = script.evaluate_model(script.Args(evaluate_model=str(path), eval_episodes=2, cuda=False))
     # the same actor and model evaluated by hand, with the statistics the run folder recorded
     saved = torch.load(path, weights_only=True)
     args = tiny_args(script, tmp_path, eval_episodes=2)

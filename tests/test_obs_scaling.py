@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from cleanrl_alh.run_plumbing import BoundedObsScaling, obs_scaling
+from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling, obs_scaling
 from envs import VALUE_GRID, value_curve
 from tests.conftest import UNAVOIDABLE_CHECK_ENV_WARNINGS, check_env_strict, run_dir_of
 
@@ -141,10 +141,10 @@ def test_a_scaled_run_resumes_identically(script, tmp_path):
     assert resumed == whole
 
 
-def test_evaluate_checkpoint_feeds_the_model_scaled_states_as_the_run_did(script, tmp_path):
+def test_evaluate_model_feeds_the_model_scaled_states_as_the_run_did(script, tmp_path):
     script.main(tiny_args(script, tmp_path, scale_bounded_obs=True, adaptive=True, save_model=True))
     model_file = str(next(run_dir_of(tmp_path).glob("*.cleanrl_model")))
-    returns = script.evaluate_checkpoint(script.Args(evaluate_checkpoint=model_file, eval_episodes=3, cuda=False))
+    returns = script.evaluate_model(script.Args(evaluate_model=model_file, eval_episodes=3, cuda=False))
     saved = torch.load(model_file, weights_only=True)
     env = gym.make("MultiNormEnv-v0")
     actor = script.Actor(1, env.action_space, 64, TINY["hidden_dim"])

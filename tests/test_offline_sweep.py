@@ -1,22 +1,27 @@
-"""The offline grid (paper App. C) of sweep.py and its report (offline_report.py), without running the agent:
+"""The offline grid (paper App. C) of sweep.py and its report (offline/report.py), without running the agent:
 job building is checked on its argv, folders and configs; the aggregation on hand-made eval.csv files."""
 
 import math
+import shutil
 import sys
 
 import numpy as np
 import pytest
 
-from experiments import aggregate, common, offline_report, stats, sweep
-from experiments.runs import RETURN, SCORE, sweep_curves, value_column
+from cleanrl_alh.plumbing.eval_csv import RETURN, SCORE
+from experiments import aggregate, compare_reruns, sweep
+from experiments.offline import grid as offline_grid
+from experiments.offline import report as offline_report
+from experiments.shared import runner, stats
+from experiments.shared.runs import sweep_curves, value_column
 
 
 def offline_jobs(tmp_path, *flags):
-    return sweep.build_offline_jobs(sweep.parse_args(["--results", str(tmp_path), *flags]))
+    return offline_grid.build_offline_jobs(sweep.parse_args(["--results", str(tmp_path), *flags]))
 
 
 def test_offline_methods_map_to_the_agent_flags():
-    assert sweep.OFFLINE_METHODS == {
+    assert offline_grid.OFFLINE_METHODS == {
         "alh-bc": [], "alh": ["--no-bc"], "td3-bc": ["--no-hypothesis"], "bc": ["--bc-only"],
         "alh-bc-no-detach": ["--no-detach"], "alh-bc-no-localization": ["--no-localization"],
         "alh-bc-no-adaptation": ["--no-adaptation"], "alh-no-detach": ["--no-bc", "--no-detach"],
@@ -54,8 +59,8 @@ def test_ablations_on_request_and_on_the_paper_halfcheetah_datasets(tmp_path):
     datasets = {config["dataset_id"] for _, _, config in paper}
     assert len(datasets) == 15 and all(d.startswith("alh-d4rl/") and d.endswith("-v0") for d in datasets)
     assert {config["seed"] for _, _, config in paper} == {1, 2, 3, 4, 5}
-    ablated = {config["dataset_id"] for _, _, config in paper if config["method"] in sweep.OFFLINE_ABLATIONS}
-    assert ablated == {f"alh-d4rl/halfcheetah/{q}-v0" for q in sweep.D4RL_QUALITIES}
+    ablated = {config["dataset_id"] for _, _, config in paper if config["method"] in offline_grid.OFFLINE_ABLATIONS}
+    assert ablated == {f"alh-d4rl/halfcheetah/{q}-v0" for q in offline_grid.D4RL_QUALITIES}
     assert len(paper) == (15 * 4 + 5 * 6) * 5
     argv = paper[0][1]
     assert argv[argv.index("--total-timesteps") + 1] == "1000000"
@@ -69,7 +74,8 @@ def test_namespace_methods_and_gpu_overrides(tmp_path):
                         "--gpus-per-run", "0.5", "--ablation-envs", "walker2d")
     assert [j[0].name for j in jobs] == ["mujoco.hopper.simple-v0__td3-bc__seed1",
                                          "mujoco.walker2d.medium-v0__td3-bc__seed1",
-                                         *[f"mujoco.walker2d.medium-v0__{m}__seed1" for m in sweep.OFFLINE_ABLATIONS]]
+                                         *[f"mujoco.walker2d.medium-v0__{m}__seed1"
+                                           for m in offline_grid.OFFLINE_ABLATIONS]]
     assert all("--no-cuda" not in argv for _, argv, _ in jobs)
 
 
@@ -100,11 +106,11 @@ def test_offline_jobs_run_skip_and_aggregate_with_a_stand_in_agent(tmp_path):
     jobs = [(folder, [str(script), *argv[1:]], config) for folder, argv, config in offline_jobs(
         results, "--preset", "offline-small", "--datasets", "alh-small/hopper/medium-v0", "--methods", "alh-bc",
         "td3-bc", "--seeds", "2", "--total-timesteps", "300", "--eval-frequency", "100")]
-    assert common.run_all(jobs, 2, finish=sweep.collect_results) == []
+    assert runner.run_all(jobs, 2, finish=sweep.collect_results) == []
     folder = results / "alh-small.hopper.medium-v0__td3-bc__seed2"
     assert (folder / "eval.csv").read_text().splitlines()[1] == "100,100,0,-2.0,0,100"
     stamp = (folder / "done.json").stat().st_mtime_ns
-    assert common.run_all(jobs, 2, finish=sweep.collect_results) == []
+    assert runner.run_all(jobs, 2, finish=sweep.collect_results) == []
     assert (folder / "done.json").stat().st_mtime_ns == stamp  # finished runs are skipped
     out = tmp_path / "out"
     aggregate.main(["--results", str(results), "--out", str(out)])
@@ -248,7 +254,25 @@ def test_single_run_strata_have_no_bootstrap_interval():
 def test_aggregate_imports_the_sweep_when_run_as_a_script_from_anywhere(tmp_path):
     import subprocess
 
-    done = subprocess.run([sys.executable, str(common.ROOT / "experiments" / "aggregate.py"), "--help"],
+    done = subprocess.run([sys.executable, "-m", "experiments.aggregate", "--help"],
                           cwd=tmp_path, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "Table 3" in done.stdout
+
+
+def test_compare_reruns_reads_offline_files_by_column_name(tmp_path):
+    """compare_reruns on offline runs: the score columns count for whether two files are the same, never as an
+    episode's return; a rerun without them (other columns) is refused."""
+    original, rerun = tmp_path / "original", tmp_path / "rerun"
+    write_run(original, MEDIUM, "alh-bc", 1, [1, 2, 3])
+    write_run(rerun, MEDIUM, "alh-bc", 1, [1, 2, 3])
+    changed = rerun / "alh-small.hopper.medium-v0__alh-bc__seed1" / "eval.csv"
+    rows = changed.read_text().splitlines()
+    rows[2] = "2000,27,0,40,0,27"  # the same return, another score (another reference return, say)
+    changed.write_text("\n".join(rows) + "\n")
+    text = compare_reruns.main(["--original", str(original), "--rerun", str(rerun)]).splitlines()
+    assert text[2] == "| alh-small.hopper.medium-v0 | alh-bc | 1 | 3000 | differs | 2000 | 0 | – |"
+    shutil.rmtree(rerun)
+    write_run(rerun, MEDIUM, "alh-bc", 1, [1, 2, 3], with_scores=False)
+    with pytest.raises(SystemExit, match="did not evaluate at"):
+        compare_reruns.main(["--original", str(original), "--rerun", str(rerun)])

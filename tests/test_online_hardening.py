@@ -2,6 +2,7 @@
 actor and critic width flag, one clean TensorBoard curve after a resume, model files that load with
 weights_only=True, and the authors' rollout quirks behind --authors-rollout."""
 
+import importlib
 import math
 import subprocess
 import sys
@@ -14,8 +15,7 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from cleanrl_alh.run_plumbing import ConfigError
-from experiments.common import load_script
+from cleanrl_alh.plumbing.errors import ConfigError
 from tests.conftest import ROOT, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -71,8 +71,8 @@ def test_hidden_dim_sets_the_width_of_every_actor_and_critic_layer(script, tmp_p
         # the actor's output heads: TD3's and DDPG's fc_mu, SAC's fc_mean and fc_logstd
         heads = [k for k in weights if k.startswith("fc_")] if "actor" in net else ["fc3.weight"]
         assert heads and all(weights[k][1] == 24 for k in heads), net
-    # --evaluate-checkpoint rebuilds the networks at the saved width (a 256-wide actor would not load)
-    returns = script.evaluate_checkpoint(script.Args(evaluate_checkpoint=str(next(run.glob("*.cleanrl_model"))),
+    # --evaluate-model rebuilds the networks at the saved width (a 256-wide actor would not load)
+    returns = script.evaluate_model(script.Args(evaluate_model=str(next(run.glob("*.cleanrl_model"))),
                                                      eval_episodes=1, cuda=False))
     assert len(returns) == 1
     # and a resume must pass the same width: it is an algorithm flag
@@ -108,9 +108,9 @@ def test_saved_model_holds_only_tensors_and_plain_containers(script, tmp_path):
     # the training checkpoint holds pickled envs and RNG states: the safe loader refuses it ...
     with pytest.raises(Exception, match="Weights only load failed"):
         torch.load(run / "checkpoint.pt", weights_only=True)
-    # ... and so does --evaluate-checkpoint, with a sentence that says what to pass instead
+    # ... and so does --evaluate-model, with a sentence that says what to pass instead
     with pytest.raises(ConfigError, match="holds pickled objects .* --save-model.* --resume"):
-        script.evaluate_checkpoint(script.Args(evaluate_checkpoint=str(run / "checkpoint.pt"), cuda=False))
+        script.evaluate_model(script.Args(evaluate_model=str(run / "checkpoint.pt"), cuda=False))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -184,7 +184,7 @@ def test_wrapper_carries_h_over_to_the_next_episode_only_when_asked():
 # the h that SAC collects with.
 @pytest.mark.parametrize("name", ["td3_alh", "ddpg_alh"])
 def test_authors_rollout_collects_alh_g_data_with_the_h_of_the_last_evaluation(name, tmp_path):
-    script = load_script(name)
+    script = importlib.import_module(f"cleanrl_alh.{name}")
     # The actor never trains (policy_frequency beyond the run) and there is no exploration noise, so every
     # collected action after the evaluation at step 200 is actor(s, h') with h' the one that evaluation left.
     args = tiny_args(script, tmp_path, total_timesteps=260, eval_frequency=200, checkpoint_frequency=260,

@@ -10,8 +10,9 @@ import sys
 import pytest
 import torch
 
-from cleanrl_alh import run_plumbing
-from cleanrl_alh.run_plumbing import OutputError, save_atomically
+from cleanrl_alh.plumbing import files
+from cleanrl_alh.plumbing.errors import OutputError
+from cleanrl_alh.plumbing.files import save_atomically
 from tests.conftest import ROOT, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -58,7 +59,7 @@ def test_a_checkpoint_that_cannot_be_written_keeps_the_one_before(script, tmp_pa
         return real_save(obj, f, *a, **k)
 
     real_save = torch.save
-    monkeypatch.setattr(run_plumbing.torch, "save", torch_save)
+    monkeypatch.setattr(torch, "save", torch_save)
     with pytest.raises(OutputError) as error:
         script.main(args)
     run = run_dir_of(tmp_path)
@@ -72,7 +73,7 @@ def test_a_checkpoint_that_cannot_be_written_keeps_the_one_before(script, tmp_pa
 def test_result_files_that_cannot_be_written_are_one_sentence(tmp_path, monkeypatch):
     path = tmp_path / "eval.csv"
     path.write_bytes(b"before")
-    monkeypatch.setattr(run_plumbing.os, "replace", full_disk)
+    monkeypatch.setattr(files.os, "replace", full_disk)
     with pytest.raises(OutputError, match=r"^cannot write .*eval.csv' \(No space left on device\); the file that was "
                                           r"there before, if any, is kept\.$"):
         save_atomically(b"after", str(path))

@@ -10,14 +10,15 @@ import pytest
 import torch
 from torch.distributions import Normal
 
-from cleanrl_alh.run_plumbing import BoundedObsScaling, ConfigError, multinorm_value_curve
+from cleanrl_alh.plumbing.errors import ConfigError
+from cleanrl_alh.plumbing.eval_outputs import multinorm_value_curve
+from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling
 from tests.conftest import (
     ROOT,
     CommandLine,
     NaNRewardEnv,
     episode_states,
     field_docstrings,
-    load_script,
     read_eval_csv,
     run_dir_of,
     scalars,
@@ -36,7 +37,7 @@ SAC_ONLY = {"policy_lr", "q_lr", "target_network_frequency", "alpha", "autotune"
 
 @pytest.fixture(scope="module")
 def sac():
-    return load_script("sac_alh")
+    return importlib.import_module("cleanrl_alh.sac_alh")
 
 
 def tiny_args(sac, tmp_path, **overrides):
@@ -53,13 +54,13 @@ def adam_steps(optimizer_state):
 
 def test_script_is_standalone():
     """Copied alone into another project with this distribution installed, sac_alh.py may import only the
-    plug-in (alh_wrappers) and the shared run plumbing (run_plumbing), which imports the project's envs package
+    plug-in (alh_wrappers) and the shared run plumbing (cleanrl_alh.plumbing), which imports the project's envs package
     only for MultiNormEnv-v0, so that the copy runs beside a project's own envs package."""
     tree = ast.parse(SCRIPT.read_text())
     modules = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
     modules |= {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
     ours = {m for m in modules if m.split(".")[0] in {"alh_wrappers", "envs", "cleanrl_alh", "td3_alh", "tests"}}
-    assert ours == {"alh_wrappers", "cleanrl_alh.run_plumbing"}
+    assert {m for m in ours if not m.startswith("cleanrl_alh.plumbing.")} == {"alh_wrappers"}
 
 
 def test_args_are_cleanrl_sac_defaults(sac):
@@ -447,23 +448,23 @@ def trained(sac, tmp_path_factory, cli):
     runs = tmp_path_factory.mktemp("trained")
     sac.main(tiny_args(sac, runs, total_timesteps=200, adaptive=True, hidden_dim=24, checkpoint_frequency=200))
     run = run_dir_of(runs)
-    cli.submit("evaluate", "--evaluate-checkpoint", str(run / "sac_alh.cleanrl_model"), "--eval-episodes", "2",
+    cli.submit("evaluate", "--evaluate-model", str(run / "sac_alh.cleanrl_model"), "--eval-episodes", "2",
                "--no-cuda")
     return run / "sac_alh.cleanrl_model", run / "checkpoint.pt"
 
 
-def test_evaluate_checkpoint_reads_the_widths_and_reports_mean_and_std(sac, trained, capsys):
+def test_evaluate_model_reads_the_widths_and_reports_mean_and_std(sac, trained, capsys):
     model_path, ckpt_path = trained
-    adaptive = sac.evaluate_checkpoint(sac.Args(evaluate_checkpoint=str(model_path), eval_episodes=3, cuda=False))
-    fixed = sac.evaluate_checkpoint(sac.Args(evaluate_checkpoint=str(model_path), eval_episodes=3,
+    adaptive = sac.evaluate_model(sac.Args(evaluate_model=str(model_path), eval_episodes=3, cuda=False))
+    fixed = sac.evaluate_model(sac.Args(evaluate_model=str(model_path), eval_episodes=3,
                                              adaptation=False, cuda=False))
     out = capsys.readouterr().out
     assert "adaptive h'" in out and "fixed h_0" in out
     assert f"mean return {np.mean(adaptive):.2f} +- {np.std(adaptive):.2f}" in out
     assert len(adaptive) == len(fixed) == 3
-    # a training checkpoint holds pickled envs: --evaluate-checkpoint loads only safe model files
+    # a training checkpoint holds pickled envs: --evaluate-model loads only safe model files
     with pytest.raises(ConfigError, match="holds pickled objects .* --save-model"):
-        sac.evaluate_checkpoint(sac.Args(evaluate_checkpoint=str(ckpt_path), eval_episodes=3, cuda=False))
+        sac.evaluate_model(sac.Args(evaluate_model=str(ckpt_path), eval_episodes=3, cuda=False))
 
 
 def test_nan_loss_stops_with_loss_name_and_step_and_keeps_checkpoint(sac, tmp_path):
@@ -537,7 +538,7 @@ def test_bad_flags_end_with_one_clear_sentence(cli, case):
     assert line.startswith("sac_alh.py: error: ") and BAD_FLAGS[case][1] in line, result.stderr
 
 
-def test_evaluate_checkpoint_from_the_command_line(cli, trained):
+def test_evaluate_model_from_the_command_line(cli, trained):
     result = cli.result("evaluate")
     assert result.returncode == 0, result.stderr
     assert re.search(r"MultiNormEnv-v0, 2 episodes, adaptive h': mean return -?\d+\.\d+ \+- \d+\.\d+",

@@ -4,6 +4,7 @@ paths (localization by one gather, one encoder pass for o1 and o2, h folded into
 single-tuple encoder) against reference computations written out here."""
 
 import copy
+import importlib
 
 import numpy as np
 import pytest
@@ -11,15 +12,14 @@ import torch
 import torch.nn.functional as F
 
 from alh_wrappers import normalize
-from experiments.common import load_script
-from tests.conftest import batch, make_model, read_eval_csv, run_dir_of
+from tests.conftest import batch, make_model
 
 TOL = dict(atol=1e-5, rtol=1e-5)
 
 
 @pytest.fixture(scope="module")
 def ddpg():
-    return load_script("ddpg_alh")
+    return importlib.import_module("cleanrl_alh.ddpg_alh")
 
 
 @pytest.mark.parametrize("h_dim", [0, 8])
@@ -62,52 +62,13 @@ def test_twin_critics_load_qnetwork_state_dicts_and_keep_them_separate(td3):
     saved1, saved2 = twin.critic_state_dicts()
     for saved, q in ((saved1, qf1), (saved2, qf2)):
         fresh = td3.QNetwork(3, 1, 4, 16)
-        fresh.load_state_dict(saved)  # the model file's layout: what experiments/case_study.py loads
+        fresh.load_state_dict(saved)  # the model file's layout: what experiments/case_study/run.py loads
         assert all(torch.equal(a, b) for a, b in zip(fresh.state_dict().values(), q.state_dict().values(),
                                                      strict=True))
         assert all(t.is_contiguous() for t in saved.values())
     with torch.no_grad():
         twin.fc2_weight.add_(1.0)
     assert torch.equal(saved1["fc2.weight"], qf1.fc2.weight)  # copies, not views of the live weights
-
-
-def test_twin_optimizer_state_converts_the_layout_of_separate_critics(td3):
-    torch.manual_seed(0)
-    twin = td3.TwinQNetwork(3, 1, 4, 16)
-    optimizer = torch.optim.Adam(twin.parameters(), lr=1e-3)
-    for _ in range(3):
-        optimizer.zero_grad()
-        twin(torch.randn(8, 3), torch.randn(8, 1), torch.randn(8, 4)).square().mean().backward()
-        optimizer.step()
-    state = optimizer.state_dict()
-    assert td3.twin_optimizer_state(state, 6) is state  # already the twin's layout
-    # the layout of CleanRL's TD3 (Q1's six tensors, then Q2's), as checkpoints of earlier versions hold it
-    separate = {"state": {i + 6 * c: {k: v[c] if k.startswith("exp_avg") else v for k, v in state["state"][i].items()}
-                          for c in (0, 1) for i in range(6)},
-                "param_groups": [{**state["param_groups"][0], "params": list(range(12))}]}
-    converted = td3.twin_optimizer_state(separate, 6)
-    assert converted["param_groups"] == state["param_groups"]
-    for i in range(6):
-        for key, value in state["state"][i].items():
-            assert torch.equal(converted["state"][i][key], value), (i, key)
-
-
-def test_resume_from_a_checkpoint_with_separate_critics_optimizer_state(td3, tmp_path):
-    tiny = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
-                hypothesis_hidden_dim=16, eval_frequency=100, eval_episodes=2, log_frequency=50, progress=False,
-                cuda=False, torch_threads=1, adaptive=True)
-    td3.main(td3.Args(**tiny, runs_dir=str(tmp_path / "full")))
-    td3.main(td3.Args(**{**tiny, "total_timesteps": 200}, checkpoint_frequency=200, runs_dir=str(tmp_path / "half")))
-    half = run_dir_of(tmp_path / "half")
-    ckpt = torch.load(half / "checkpoint.pt", weights_only=False)
-    state = ckpt["q_optimizer"]
-    ckpt["q_optimizer"] = {
-        "state": {i + 6 * c: {k: v[c].clone() if k.startswith("exp_avg") else v for k, v in state["state"][i].items()}
-                  for c in (0, 1) for i in range(6)},
-        "param_groups": [{**state["param_groups"][0], "params": list(range(12))}]}
-    torch.save(ckpt, half / "checkpoint.pt")
-    td3.main(td3.Args(**tiny, runs_dir=str(tmp_path / "half"), resume=str(half / "checkpoint.pt")))
-    assert read_eval_csv(half) == read_eval_csv(run_dir_of(tmp_path / "full"))
 
 
 @pytest.mark.parametrize("script_name", ["td3", "ddpg"])

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import envs  # noqa: F401  (registers MultiNormEnv-v0)
-from cleanrl_alh.run_plumbing import ConfigError
+from cleanrl_alh.plumbing.errors import ConfigError
 from tests.conftest import read_eval_csv, run_dir_of
 from tests.test_td3_alh import cli, tiny_args
 
@@ -58,7 +58,7 @@ def test_constant_h_run_saves_its_constant_and_evaluates_from_the_model_file(td3
     h = saved["actor"]["stand_in"]
     assert h.shape == (1, 64) and torch.equal(saved["qf1"]["stand_in"], h)
     assert torch.equal(saved["target_actor"]["stand_in"], h)
-    returns = td3.evaluate_checkpoint(td3.Args(evaluate_checkpoint=str(run_dir_of(tmp_path) / "td3_alh.cleanrl_model"),
+    returns = td3.evaluate_model(td3.Args(evaluate_model=str(run_dir_of(tmp_path) / "td3_alh.cleanrl_model"),
                                                eval_episodes=2, cuda=False, seed=args.seed + 7))
     assert len(returns) == 2 and np.isfinite(returns).all() and len(rows) == 3
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import stats as scipy_stats
 
-from experiments import stats
+from experiments.shared import stats
 
 
 def test_welch_interval_is_scipys_welch_t_interval():

@@ -5,8 +5,11 @@ import sys
 import numpy as np
 import pytest
 
-from experiments import aggregate, online_report, stats, sweep
-from experiments.runs import sweep_curves
+from experiments import aggregate, sweep
+from experiments.mujoco import grid as mujoco_grid
+from experiments.mujoco import report as online_report
+from experiments.shared import runner, stats
+from experiments.shared.runs import sweep_curves
 
 TINY = ["--envs", "MultiNormEnv-v0", "--variants", "td3-plain", "td3-alh-a", "--seeds", "1",
         "--total-timesteps", "400", "--learning-starts", "300", "--eval-frequency", "200", "--eval-episodes", "1",
@@ -18,13 +21,13 @@ def finished(results):
 
 
 def test_variants_cover_every_agent_and_every_ablation():
-    assert len(sweep.VARIANTS) == 27 + 4  # and the HalfCheetah grid's four input controls, on TD3
-    assert sweep.VARIANTS["td3-alh-a-norm-m-raw"] == ("td3", ["--adaptive", "--normalize-obs",
+    assert len(mujoco_grid.VARIANTS) == 27 + 4  # and the HalfCheetah grid's four input controls, on TD3
+    assert mujoco_grid.VARIANTS["td3-alh-a-norm-m-raw"] == ("td3", ["--adaptive", "--normalize-obs",
                                                               "--hypothesis-input-scale", "raw"])
-    assert sweep.VARIANTS["td3-alh-a-no-adaptation"] == ("td3", ["--adaptive", "--no-adaptation"])
-    assert sweep.VARIANTS["ddpg-plain"] == ("ddpg", ["--no-hypothesis"])
-    assert sweep.VARIANTS["sac-plain"] == ("sac", ["--no-hypothesis"])
-    assert sweep.VARIANTS["sac-alh-g-no-detach"] == ("sac", ["--no-detach"])
+    assert mujoco_grid.VARIANTS["td3-alh-a-no-adaptation"] == ("td3", ["--adaptive", "--no-adaptation"])
+    assert mujoco_grid.VARIANTS["ddpg-plain"] == ("ddpg", ["--no-hypothesis"])
+    assert mujoco_grid.VARIANTS["sac-plain"] == ("sac", ["--no-hypothesis"])
+    assert mujoco_grid.VARIANTS["sac-alh-g-no-detach"] == ("sac", ["--no-detach"])
     assert len(sweep.PRESETS["paper"]["envs"]) == 8 and sweep.PRESETS["paper"]["seeds"] == 10
     # the paper's grid is TD3 and DDPG only: SAC variants did not change its jobs
     assert len(sweep.PRESETS["paper"]["variants"]) == 18
@@ -32,7 +35,7 @@ def test_variants_cover_every_agent_and_every_ablation():
 
 
 def test_sac_preset_runs_sac_alh_with_sac_defaults(tmp_path):
-    jobs = sweep.build_jobs(sweep.parse_args(["--preset", "sac-halfcheetah-50k", "--results", str(tmp_path)]))
+    jobs = mujoco_grid.build_jobs(sweep.parse_args(["--preset", "sac-halfcheetah-50k", "--results", str(tmp_path)]))
     assert [folder.name for folder, _, _ in jobs] == [f"HalfCheetah-v4__{v}__seed{s}" for s in (1, 2, 3)
                                                       for v in ("sac-plain", "sac-alh-a")]
     folder, argv, config = jobs[1]
@@ -41,7 +44,7 @@ def test_sac_preset_runs_sac_alh_with_sac_defaults(tmp_path):
         "--learning-starts", "5000", "--eval-frequency", "5000", "--eval-episodes", "10", "--torch-threads", "1",
         "--checkpoint-frequency", "5000", "--exp-name", "sac-alh-a", "--no-progress", "--no-cuda"]
     assert "--no-hypothesis" in jobs[0][1] and not any("--truncation-as-terminal" in a for _, a, _ in jobs)
-    (ablation,) = sweep.build_jobs(sweep.parse_args(["--preset", "sac-halfcheetah-50k", "--variants",
+    (ablation,) = mujoco_grid.build_jobs(sweep.parse_args(["--preset", "sac-halfcheetah-50k", "--variants",
                                                      "sac-alh-a-no-localization", "--seeds", "1",
                                                      "--results", str(tmp_path)]))
     assert ablation[1][0].endswith("sac_alh.py") and ablation[1][3:5] == ["--adaptive", "--no-localization"]
@@ -50,15 +53,15 @@ def test_sac_preset_runs_sac_alh_with_sac_defaults(tmp_path):
 def test_paper_preset_treats_truncation_as_terminal_and_small_bootstraps(tmp_path):
     # the authors' gym v3 code stored done_bool = float(done): a time-limit truncation counted as terminal
     for preset, expected in (("paper", True), ("small", False)):
-        jobs = sweep.build_jobs(sweep.parse_args(["--preset", preset, "--results", str(tmp_path)]))
+        jobs = mujoco_grid.build_jobs(sweep.parse_args(["--preset", preset, "--results", str(tmp_path)]))
         assert {("--truncation-as-terminal" in argv) for _, argv, _ in jobs} == {expected}, preset
     assert "--truncation-as-terminal" in sweep.__doc__ and "bootstrap through truncation" in sweep.__doc__
     correct = sweep.parse_args(["--preset", "paper", "--no-truncation-as-terminal", "--results", str(tmp_path)])
-    assert not any("--truncation-as-terminal" in argv for _, argv, _ in sweep.build_jobs(correct))
+    assert not any("--truncation-as-terminal" in argv for _, argv, _ in mujoco_grid.build_jobs(correct))
 
 
 def test_small_preset_argv_is_unchanged_so_earlier_runs_stay_finished(tmp_path):
-    (job,) = [j for j in sweep.build_jobs(sweep.parse_args(["--preset", "small", "--results", str(tmp_path)]))
+    (job,) = [j for j in mujoco_grid.build_jobs(sweep.parse_args(["--preset", "small", "--results", str(tmp_path)]))
               if j[0].name == "HalfCheetah-v4__td3-alh-a__seed1"]
     assert job[2] == {"env_id": "HalfCheetah-v4", "variant": "td3-alh-a", "seed": 1, "argv": [
         "--env-id", "HalfCheetah-v4", "--adaptive", "--seed", "1", "--total-timesteps", "15000",
@@ -80,7 +83,7 @@ def test_skip_finished_and_resume_unfinished_runs(tmp_path):
     done_marker = opts_results / "MultiNormEnv-v0__td3-plain__seed1" / "done.json"
     stamp = done_marker.stat().st_mtime_ns
     # an interrupted run: the same job stopped after its first checkpoint (step 200)
-    (job,) = [j for j in sweep.build_jobs(_opts(opts_results)) if "td3-alh-a" in j[0].name]
+    (job,) = [j for j in mujoco_grid.build_jobs(_opts(opts_results)) if "td3-alh-a" in j[0].name]
     folder, argv, _ = job
     half = [("200" if prev == "--total-timesteps" else a) for prev, a in zip(["", *argv[:-1]], argv, strict=True)]
     folder.mkdir(parents=True)
@@ -213,63 +216,59 @@ def test_aggregate_without_results_is_a_clear_error(tmp_path):
 def test_a_run_that_another_command_is_running_is_left_to_it(tmp_path):
     import fcntl
 
-    from experiments import common
 
     folder = tmp_path / "MultiNormEnv-v0__td3-plain__seed1"
     with open(tmp_path / f".{folder.name}.lock", "w") as held:
         fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as the other command's run_one holds it
-        assert common.run_one(folder, ["-c", "raise SystemExit(3)"], {"x": 1}) == (folder, None)
+        assert runner.run_one(folder, ["-c", "raise SystemExit(3)"], {"x": 1}) == (folder, None)
         assert not folder.exists()  # nothing was cleared, started or marked
-    assert common.run_one(folder, ["-c", "pass"], {"x": 1}) == (folder, 0)  # once released, it runs
-    assert common.is_done(folder, {"x": 1})
+    assert runner.run_one(folder, ["-c", "pass"], {"x": 1}) == (folder, 0)  # once released, it runs
+    assert runner.is_done(folder, {"x": 1})
 
 
 def test_a_run_whose_results_cannot_be_recorded_fails_at_once_and_is_not_marked_done(tmp_path, capsys):
-    from experiments import common
 
     def finish(folder):
         raise KeyError("scale_obs.center")
 
     folder = tmp_path / "MultiNormEnv-v0__td3-plain__seed1"
-    assert common.run_one(folder, ["-c", "pass"], {"x": 1}, finish=finish) == (folder, common.FINISH_FAILED)
-    assert not common.is_done(folder, {"x": 1})
+    assert runner.run_one(folder, ["-c", "pass"], {"x": 1}, finish=finish) == (folder, runner.FINISH_FAILED)
+    assert not runner.is_done(folder, {"x": 1})
     assert "finishing the run failed: KeyError" in (folder / "log.txt").read_text()
-    assert common.run_all([(folder, ["-c", "pass"], {"x": 1})], 1, finish=finish) == [folder]
+    assert runner.run_all([(folder, ["-c", "pass"], {"x": 1})], 1, finish=finish) == [folder]
     assert "FAILED (its results could not be recorded" in capsys.readouterr().out
 
 
 def test_a_run_that_stops_on_a_non_finite_loss_is_a_result_not_a_failure(tmp_path, capsys):
-    from experiments import common
 
     folder = tmp_path / "MultiNormEnv-v0__sac-raw__seed2"
-    # a script that writes stopped.json into its run folder, as run_plumbing.check_finite does, then exits 1
+    # a script that writes stopped.json into its run folder, as plumbing.files.check_finite does, then exits 1
     stop = ("import json, os, sys; run = os.path.join(sys.argv[-1], 'X'); os.makedirs(run); "
             "open(os.path.join(run, 'eval.csv'), 'w').write('step,mean\\n5000,1.0\\n'); "
             "json.dump({'step': 45599, 'loss': 'qf1_loss', 'value': 'inf'}, "
             "open(os.path.join(run, 'stopped.json'), 'w')); sys.exit(1)")
     finished = []
-    assert common.run_one(folder, ["-c", stop], {"x": 1}, finish=finished.append) == (folder, 0)
-    assert finished == [folder] and common.is_done(folder, {"x": 1})
+    assert runner.run_one(folder, ["-c", stop], {"x": 1}, finish=finished.append) == (folder, 0)
+    assert finished == [folder] and runner.is_done(folder, {"x": 1})
     done = json.loads((folder / "done.json").read_text())
     assert done["stopped"] == {"step": 45599, "loss": "qf1_loss", "value": "inf"}
-    common.report(folder, 0, 1, 1)
+    runner.report(folder, 0, 1, 1)
     assert "done (stopped at step 45599: qf1_loss became inf)" in capsys.readouterr().out
     # a run that fails without a stop record is still a failure, and is not marked done
     failing = tmp_path / "MultiNormEnv-v0__sac-raw__seed3"
-    assert common.run_one(failing, ["-c", "import sys; sys.exit(1)"], {"x": 1}) == (failing, 1)
-    assert not common.is_done(failing, {"x": 1})
+    assert runner.run_one(failing, ["-c", "import sys; sys.exit(1)"], {"x": 1}) == (failing, 1)
+    assert not runner.is_done(failing, {"x": 1})
 
 
 def test_done_json_records_where_the_run_came_from(tmp_path):
     import importlib.metadata
     import subprocess
 
-    from experiments import common
 
     folder = tmp_path / "MultiNormEnv-v0__td3-plain__seed1"
-    assert common.run_one(folder, ["-c", "pass"], {"x": 1}) == (folder, 0)
+    assert runner.run_one(folder, ["-c", "pass"], {"x": 1}) == (folder, 0)
     origin = json.loads((folder / "done.json").read_text())["provenance"]
-    head = subprocess.run(["git", "-C", str(common.ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
+    head = subprocess.run(["git", "-C", str(runner.ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
     assert origin["commit"] == (head.stdout.strip() if head.returncode == 0 else None)
     assert origin["clean"] in (True, False, None) and origin["cpu"]
     for package in ("torch", "gymnasium", "mujoco", "numpy"):
@@ -277,6 +276,6 @@ def test_done_json_records_where_the_run_came_from(tmp_path):
     # provenance is not part of a run's identity: a run finished on another machine or revision still counts
     done = json.loads((folder / "done.json").read_text())
     (folder / "done.json").write_text(json.dumps({**done, "provenance": {"commit": "0" * 40, "cpu": "other"}}))
-    assert common.is_done(folder, {"x": 1})
+    assert runner.is_done(folder, {"x": 1})
     # a copy of the code outside git says so rather than failing
-    assert common.code_revision(tmp_path) == {"commit": None, "clean": None}
+    assert runner.code_revision(tmp_path) == {"commit": None, "clean": None}

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from cleanrl_alh.run_plumbing import ConfigError
+from cleanrl_alh.plumbing.errors import ConfigError
 from tests.conftest import (
     ROOT,
     NaNRewardEnv,
@@ -152,11 +152,11 @@ def test_same_seed_same_run_and_other_seed_differs(td3, tmp_path):
     assert a == b and a != c
 
 
-def test_evaluate_checkpoint_reports_mean_and_std(td3, tmp_path, capsys):
+def test_evaluate_model_reports_mean_and_std(td3, tmp_path, capsys):
     td3.main(tiny_args(td3, tmp_path, total_timesteps=200, adaptive=True))
     path = str(run_dir_of(tmp_path) / "td3_alh.cleanrl_model")
-    adaptive = td3.evaluate_checkpoint(td3.Args(evaluate_checkpoint=path, eval_episodes=3, cuda=False))
-    fixed = td3.evaluate_checkpoint(td3.Args(evaluate_checkpoint=path, eval_episodes=3, adaptation=False,
+    adaptive = td3.evaluate_model(td3.Args(evaluate_model=path, eval_episodes=3, cuda=False))
+    fixed = td3.evaluate_model(td3.Args(evaluate_model=path, eval_episodes=3, adaptation=False,
                                              cuda=False))
     out = capsys.readouterr().out
     assert "adaptive h'" in out and "fixed h_0" in out and "mean return" in out and "+-" in out
@@ -204,7 +204,7 @@ def test_bad_flags_end_with_one_clear_sentence(flags, message):
 def test_corrupt_checkpoint_is_a_clear_error(tmp_path):
     bad = tmp_path / "checkpoint.pt"
     bad.write_bytes(b"\x00not a checkpoint at all")
-    for flag in ["--resume", "--evaluate-checkpoint"]:
+    for flag in ["--resume", "--evaluate-model"]:
         result = cli(flag, str(bad))
         assert result.returncode != 0 and "Traceback" not in result.stderr
         assert "is corrupt or not a checkpoint" in result.stderr

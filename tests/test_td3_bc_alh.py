@@ -1,4 +1,5 @@
 import dataclasses
+import importlib
 import json
 import math
 import os
@@ -16,10 +17,10 @@ import torch
 import tyro
 from minari.data_collector import EpisodeBuffer
 
-from cleanrl_alh import minari_datasets
-from cleanrl_alh.run_plumbing import ConfigError, parse_command_line
-from experiments import make_datasets
-from experiments.common import load_script
+from cleanrl_alh.plumbing import minari_datasets
+from cleanrl_alh.plumbing.command_line import parse_command_line
+from cleanrl_alh.plumbing.errors import ConfigError
+from experiments.offline import make_datasets
 from tests.conftest import ROOT, read_eval_csv, run_dir_of, scalars
 
 SCRIPT = ROOT / "cleanrl_alh" / "td3_bc_alh.py"
@@ -34,7 +35,7 @@ SMALL_HYPOTHESIS = ["--hypothesis-hidden-dim", "16"]
 
 @pytest.fixture(scope="session")
 def bc():
-    return load_script("td3_bc_alh")
+    return importlib.import_module("cleanrl_alh.td3_bc_alh")
 
 
 def random_hopper_episodes():
@@ -122,7 +123,7 @@ def test_loader_gives_exact_flat_arrays(bc, datasets):
     assert any(e["truncations"][-1] for e in episodes)
 
 
-def test_one_normalisation_reaches_buffer_evaluation_saved_model_and_evaluate_checkpoint(bc, tmp_path, monkeypatch):
+def test_one_normalisation_reaches_buffer_evaluation_saved_model_and_evaluate_model(bc, tmp_path, monkeypatch):
     seen = {"buffers": [], "eval_stats": []}
     to_tensors, make_eval_env = bc.to_tensors, bc.make_eval_env
 
@@ -173,7 +174,7 @@ def test_one_normalisation_reaches_buffer_evaluation_saved_model_and_evaluate_ch
 
     seen["eval_stats"].clear()
     path = str(run_dir_of(tmp_path) / "td3_bc_alh.cleanrl_model")
-    bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=path, eval_episodes=1, cuda=False))
+    bc.evaluate_model(bc.Args(evaluate_model=path, eval_episodes=1, cuda=False))
     ((eval_mean, eval_std),) = seen["eval_stats"]
     np.testing.assert_array_equal(eval_mean, saved["obs_mean"].numpy())
     np.testing.assert_array_equal(eval_std, saved["obs_std"].numpy())
@@ -267,16 +268,16 @@ def test_resume_refuses_other_algorithm_flags(bc, tmp_path):
         bc.main(parse(bc, tmp_path, "--no-hypothesis", "--alpha", "1.0", "--resume", ckpt))
 
 
-def test_evaluate_checkpoint_prints_return_and_normalized_score(bc, tmp_path, capsys):
+def test_evaluate_model_prints_return_and_normalized_score(bc, tmp_path, capsys):
     bc.main(parse(bc, tmp_path, *SMALL_HYPOTHESIS, "--save-model", "--total-timesteps", "20",
                   "--checkpoint-frequency", "20"))
     run = run_dir_of(tmp_path)
-    returns = bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=str(run / "td3_bc_alh.cleanrl_model"),
+    returns = bc.evaluate_model(bc.Args(evaluate_model=str(run / "td3_bc_alh.cleanrl_model"),
                                              eval_episodes=2, cuda=False))
     out = capsys.readouterr().out
     assert len(returns) == 2 and "adaptive h'" in out and "mean return" in out and "normalized score" in out
     with pytest.raises(ConfigError, match="pass a model file written by --save-model"):
-        bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=str(run / "checkpoint.pt"), cuda=False))
+        bc.evaluate_model(bc.Args(evaluate_model=str(run / "checkpoint.pt"), cuda=False))
 
 
 @pytest.fixture(scope="module")
@@ -298,43 +299,40 @@ def one_sentence(error):
     return text
 
 
-def test_evaluate_checkpoint_needs_the_model_file_alone(bc, models, tmp_path, monkeypatch):
+def test_evaluate_model_needs_the_model_file_alone(bc, models, tmp_path, monkeypatch):
     saved = torch.load(models["ALH+BC"], weights_only=True)
     spec = json.loads(saved["env_spec"])  # the dataset's evaluation env, its time limit included
     assert (spec["id"], spec["max_episode_steps"]) == ("Hopper-v4", EPISODE_STEPS)
-    args = bc.Args(evaluate_checkpoint=models["ALH+BC"], eval_episodes=2, cuda=False)
-    with_dataset = bc.evaluate_checkpoint(args)
+    args = bc.Args(evaluate_model=models["ALH+BC"], eval_episodes=2, cuda=False)
+    with_dataset = bc.evaluate_model(args)
     assert len(with_dataset) == 2
-    # a model file from before they kept their env evaluates in its dataset's env: the same returns
-    old = bc.Args(evaluate_checkpoint=str(tmp_path / "old.cleanrl_model"), eval_episodes=2, cuda=False)
-    torch.save({key: value for key, value in saved.items() if key != "env_spec"}, old.evaluate_checkpoint)
-    assert bc.evaluate_checkpoint(old) == with_dataset
+    # a file without the env (not a model file of this version) is one sentence
+    other = bc.Args(evaluate_model=str(tmp_path / "other.cleanrl_model"), eval_episodes=2, cuda=False)
+    torch.save({key: value for key, value in saved.items() if key != "env_spec"}, other.evaluate_model)
+    with pytest.raises(ConfigError) as error:
+        bc.evaluate_model(other)
+    assert one_sentence(error) == (f"{other.evaluate_model!r} keeps no evaluation environment: it is not a "
+                                   "td3_bc_alh.py model file of this version.")
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "no_datasets"))
     with monkeypatch.context() as mp:
         for name in ("load_dataset", "list_local_datasets"):
             mp.setattr(minari, name, lambda *a, **k: pytest.fail("the evaluation opened the datasets"))
-        assert bc.evaluate_checkpoint(args) == with_dataset
-    with pytest.raises(ConfigError) as error:
-        bc.evaluate_checkpoint(old)
-    assert one_sentence(error).startswith(f"{old.evaluate_checkpoint!r} was written before model files kept their "
-                                          f"evaluation environment, so it needs its dataset: no Minari dataset "
-                                          f"{DATASET!r} in {tmp_path / 'no_datasets'} (present: none); get it with "
-                                          f"`minari download {DATASET}`")
+        assert bc.evaluate_model(args) == with_dataset
 
 
 @pytest.mark.parametrize("model, flags, message", [
     ("ALH+BC", ["--eval-episodes", "0"], "--eval-episodes must be positive, got 0."),
     ("ALH+BC", ["--seed", "-1"], "--seed must be"),
     ("ALH+BC", ["--dataset-id", "test/hopper/noref-v0"],
-     "--evaluate-checkpoint takes the model's flags from its file, so --dataset-id cannot apply; drop it."),
+     "--evaluate-model takes the model's flags from its file, so --dataset-id cannot apply; drop it."),
     ("ALH+BC", ["--hidden-dim", "8", "--no-hypothesis"], "so --hidden-dim, --no-hypothesis cannot apply; drop them."),
     ("TD3+BC", ["--no-adaptation"], "holds a model without hypotheses, so --no-adaptation cannot apply; drop it."),
 ])
-def test_evaluate_checkpoint_checks_its_flags(bc, models, model, flags, message):
-    args = tyro.cli(bc.Args, args=["--evaluate-checkpoint", models[model], "--no-cuda", *flags])
+def test_evaluate_model_checks_its_flags(bc, models, model, flags, message):
+    args = tyro.cli(bc.Args, args=["--evaluate-model", models[model], "--no-cuda", *flags])
     with pytest.raises(ConfigError) as error:
-        bc.evaluate_checkpoint(args)
+        bc.evaluate_model(args)
     assert message in one_sentence(error)
 
 
@@ -361,12 +359,12 @@ def test_model_file_from_another_version_is_one_sentence(bc, models, tmp_path, c
     path = tmp_path / "other.cleanrl_model"
     torch.save(change(torch.load(models["ALH+BC"], weights_only=True)), path)
     with pytest.raises(ConfigError) as error:
-        bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=str(path), eval_episodes=1, cuda=False))
+        bc.evaluate_model(bc.Args(evaluate_model=str(path), eval_episodes=1, cuda=False))
     assert message in one_sentence(error)
 
 
 def test_command_line_evaluate_checkpoint_with_zero_episodes_is_one_line(models):
-    result = subprocess.run([sys.executable, str(SCRIPT), "--evaluate-checkpoint", models["ALH+BC"], "--eval-episodes",
+    result = subprocess.run([sys.executable, str(SCRIPT), "--evaluate-model", models["ALH+BC"], "--eval-episodes",
                              "0"], capture_output=True, text=True, timeout=120, cwd=ROOT,
                             env={**os.environ, "COLUMNS": "400"})
     assert result.returncode != 0 and "mean return" not in result.stdout
@@ -375,11 +373,12 @@ def test_command_line_evaluate_checkpoint_with_zero_episodes_is_one_line(models)
 
 @pytest.mark.parametrize("dataset_id, hint", [
     ("alh-small/hopper/medium-v0",
-     "make it with `python experiments/make_datasets.py --preset small --envs Hopper-v4 --kinds medium`."),
+     "make it with `python -m experiments.offline.make_datasets --preset small --envs Hopper-v4 --kinds medium`."),
     ("alh-d4rl/walker2d/medium-replay-v0",
-     "make it with `python experiments/make_datasets.py --preset d4rl --envs Walker2d-v4 --kinds medium-replay`."),
+     "make it with `python -m experiments.offline.make_datasets --preset d4rl --envs Walker2d-v4 --kinds "
+     "medium-replay`."),
     ("alh-mine/hopper/medium-v0", "no server has this project's alh- datasets: make it again with the "
-                                  "experiments/make_datasets.py command that made it (its ids are"),
+                                  "experiments.offline.make_datasets command that made it (its ids are"),
     ("mujoco/hopper/medium-v0", "get it with `minari download mujoco/hopper/medium-v0` where there is internet."),
 ])
 def test_missing_dataset_hint_fits_the_id(bc, tmp_path, dataset_id, hint):
@@ -388,7 +387,7 @@ def test_missing_dataset_hint_fits_the_id(bc, tmp_path, dataset_id, hint):
     text = one_sentence(error)
     assert text.startswith(f"no Minari dataset {dataset_id!r} in ") and hint in text
     assert ("minari download" in text) == (not dataset_id.startswith("alh-"))
-    assert ("make_datasets.py" in text) == dataset_id.startswith("alh-")
+    assert ("experiments.offline.make_datasets" in text) == dataset_id.startswith("alh-")
 
 
 def test_make_datasets_hint_is_the_command_that_makes_that_dataset(bc):
@@ -398,8 +397,8 @@ def test_make_datasets_hint_is_the_command_that_makes_that_dataset(bc):
                 dataset_id = make_datasets.dataset_id(f"alh-{preset}", env_id, kind)
                 hint = minari_datasets.dataset_hint(dataset_id)
                 assert hint.startswith("make it with `"), dataset_id
-                python, script, *argv = shlex.split(hint.split("`")[1])
-                assert (python, script) == ("python", "experiments/make_datasets.py")
+                python, dash_m, module, *argv = shlex.split(hint.split("`")[1])
+                assert (python, dash_m, module) == ("python", "-m", "experiments.offline.make_datasets")
                 opts = make_datasets.parse_args(argv)
                 assert opts.envs == [env_id] and kind in opts.kinds, dataset_id
                 assert make_datasets.dataset_id(opts.namespace, env_id, kind) == dataset_id
@@ -483,7 +482,7 @@ def test_corrupt_checkpoint_is_a_clear_error(bc, tmp_path):
     with pytest.raises(ConfigError, match="is corrupt or not a checkpoint"):
         bc.main(parse(bc, tmp_path / "runs", "--resume", str(bad)))
     with pytest.raises(ConfigError, match="is corrupt or not a checkpoint"):
-        bc.evaluate_checkpoint(bc.Args(evaluate_checkpoint=str(bad), cuda=False))
+        bc.evaluate_model(bc.Args(evaluate_model=str(bad), cuda=False))
 
 
 def test_command_line_bad_flag_prints_one_line_without_traceback():

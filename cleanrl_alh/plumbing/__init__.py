@@ -1,0 +1,16 @@
+"""The run plumbing the agent scripts share, one concern a module, as CleanRL keeps its buffers and evals in
+cleanrl_utils. Calls point one way: scripts -> these modules -> the plug-in (alh_wrappers); nothing here calls back
+into a script, and nothing here knows the updates of TD3, DDPG or SAC.
+
+* ``errors``: ConfigError and OutputError, the two one-sentence errors;
+* ``checks``: the flags' rules and checks; ``command_line``: the parse (--resume PATH alone) and the error exit;
+* ``env_ids``: environment ids, spaces and MultiNormEnv's bias scheme;
+* ``obs_maps``: --scale-bounded-obs, --normalize-obs and --hypothesis-input-scale;
+* ``replay_buffer``: the online scripts' buffer;
+* ``files``: atomic writes and the stopped-run record; ``eval_csv``: eval.csv, written and read;
+* ``checkpoints``: checkpoints and model files, RNG states, env snapshots, resuming an online run;
+* ``evaluation``: evaluation episodes, value readers, --evaluate-model's model file;
+* ``eval_outputs``: eval_states.npz, value_curves.npz and the last evaluation's h';
+* ``run``: a run's folder, writer, progress, eval.csv, checkpoints and model file;
+* ``minari_datasets``: the offline script's datasets.
+"""
