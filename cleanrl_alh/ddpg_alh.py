@@ -27,24 +27,13 @@ from cleanrl_alh.plumbing.obs_maps import fit_obs_normalization, hypothesis_inpu
 from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
 from cleanrl_alh.plumbing.rules import ONLINE_RULES, non_negative, positive
 from cleanrl_alh.plumbing.run import Run
+from cleanrl_alh.plumbing.run_args import RunArgs
 
 
 @dataclass
-class Args:
+class Args(RunArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    seed: int = 1
-    """seed of the experiment"""
-    torch_deterministic: bool = True
-    """cuDNN's deterministic kernels; --no-torch-deterministic: faster ones on a GPU (the CPU is deterministic)"""
-    cuda: bool = True
-    """train on the GPU when one is available; --no-cuda: on the CPU"""
-    track: bool = False
-    """if toggled, this experiment will be tracked with Weights and Biases"""
-    wandb_project_name: str = "cleanRL"
-    """the wandb's project name"""
-    wandb_entity: str | None = None
-    """the entity (team) of wandb's project"""
     capture_video: bool = False
     """whether to capture videos of the agent performances (check out `runs/{run_name}/videos`)"""
     save_model: bool = False
@@ -76,14 +65,11 @@ class Args:
     hidden_dim: int = 256
     """width of the two hidden layers of the actor and the critic (the authors' case study: 64)"""
     scale_bounded_obs: bool = False
-    """map each observation dimension whose Box has both bounds finite onto [-1, 1] for the buffer, the networks and
-    M; the others, all of MuJoCo's, pass unchanged. Off: the authors' raw states (MultiNormEnv: s in [0, 600])"""
+    """map each dimension with finite Box bounds onto [-1, 1] for buffer, networks and M (off: the env's states)"""
     normalize_obs: bool = False
-    """standardise each observation dimension by the mean and std of the random warm-up's states, fixed when
-    training starts, for the buffer, the networks and M (with --scale-bounded-obs: of the scaled states)"""
+    """standardise each dimension by the random warm-up's mean and std, fixed when training starts (docs/usage.md)"""
     hypothesis_input_scale: Literal["same", "raw", "scaled"] = "same"
-    """the states the hypothesis model reads: 'same' as the actor and critics, 'raw' the env's, or 'scaled' the
-    --scale-bounded-obs map of the env's, whatever the networks get (docs/usage.md)"""
+    """the states M reads: 'same' as the networks, 'raw' the env's, 'scaled' their --scale-bounded-obs map"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -97,8 +83,7 @@ class Args:
     adaptation: bool = True
     """evaluation adapts h' after every step; --no-adaptation keeps h_0 fixed (ablation)"""
     authors_rollout: bool = False
-    """reproduce the authors' two rollout quirks: ALH-g collects training data with the h' left at the end
-    of the last evaluation, and evaluation resets h' once per evaluation instead of at every episode"""
+    """the authors' rollout: ALH-g collects with the last evaluation's h'; evaluation resets h' once, not per episode"""
     hypothesis_dim: int = 64
     """size d_H of a hypothesis"""
     hypothesis_hidden_dim: int = 256
@@ -118,34 +103,18 @@ class Args:
     hypothesis_distance: Literal["mse", "l2"] = "mse"
     """D(o, h): 'mse' (the authors' code) or 'l2' (the paper's Eq. 4)"""
     bias_scheme: bool = False
-    """MultiNormEnv bias scheme: training episodes start in U(200, 260), warm-up actions are zero, no
-    exploration noise; evaluation still starts from U(0, 600)"""
+    """MultiNormEnv: training starts in U(200, 260), zero warm-up actions, no exploration noise; evaluation U(0, 600)"""
 
     # Evaluation, outputs and checkpoints
     eval_frequency: int = 5000
     """evaluate the policy every this many steps"""
-    eval_episodes: int = 10
-    """number of episodes of each evaluation"""
     save_eval_states: bool = False
     """store the states visited by evaluation episodes in `runs/{run_name}/eval_states.npz`"""
     save_value_curves: bool = False
     """MultiNormEnv only: at every evaluation, store the critic's value curve over s' in [0, 600] (the paper's
     value monitoring; an ALH critic gets the h' that evaluation left) in `runs/{run_name}/value_curves.npz`"""
-    log_frequency: int = 100
-    """write losses to TensorBoard every this many steps (the only host synchronisations)"""
-    checkpoint_frequency: int = 0
-    """write a checkpoint to resume from every this many steps (0: never)"""
-    resume: str | None = None
-    """continue training from this checkpoint, in its folder and with the checkpoint's flags (a flag given beside
-    it may change run control and outputs only)"""
     evaluate_model: str | None = None
     """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit"""
-    runs_dir: str = "runs"
-    """folder of the run folders"""
-    torch_threads: int = 0
-    """number of torch CPU threads (0: torch's default)"""
-    progress: bool = True
-    """show a progress bar with steps, SPS and the latest evaluation return"""
 
 
 # Every numeric flag and what it must be, checked before anything is built (a test walks them all).
@@ -260,16 +229,13 @@ def main(args: Args):
     fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
 
     # ALH: the hypothesis model (encoder M, denoiser phi, global hypothesis h_0) with its two optimisers
-    model = None  # ALH
-    if args.hypothesis:  # ALH
-        model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
-                                hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
-                                h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
-                                noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
-                                fused=fused).to(device)
+    model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
+                            hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
+                            h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
+                            noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
+                            fused=fused).to(device) if args.hypothesis else None
 
-    # env setup: SAME_STEP autoreset, so that every step is one real transition and the true final
-    # observation of an episode arrives in infos["final_obs"].
+    # env setup: SAME_STEP autoreset, so that every step is one real transition and the episode's last obs is final_obs
     envs = gym.vector.SyncVectorEnv(
         [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,  # ALH
                   scaling=scaling, hypothesis_input=hyp_input)],  # ALH
@@ -281,21 +247,17 @@ def main(args: Args):
     target_actor, qf1_target = build_agent(args, obs_dim, action_space, device)
     target_actor.load_state_dict(actor.state_dict())
     qf1_target.load_state_dict(qf1.state_dict())
-    critic_params = list(qf1.parameters())
-    actor_params = list(actor.parameters())
-    if model is not None and not args.detach:  # ALH: no-detach ablation: actor and critic losses also train M
-        critic_params += list(model.encoder.parameters())  # ALH
-        actor_params += list(model.encoder.parameters())  # ALH
-    q_optimizer = torch.optim.Adam(critic_params, lr=args.learning_rate, fused=fused)
-    actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=fused)
+    # ALH: the --no-detach ablation: the actor's and the critic's losses also train M's encoder
+    encoder = list(model.encoder.parameters()) if model is not None and not args.detach else []  # ALH
+    q_optimizer = torch.optim.Adam(list(qf1.parameters()) + encoder, lr=args.learning_rate, fused=fused)  # ALH: encoder
+    actor_optimizer = torch.optim.Adam(list(actor.parameters()) + encoder, lr=args.learning_rate, fused=fused)  # ALH
     online = list(qf1.parameters()) + list(actor.parameters())
     targets = list(qf1_target.parameters()) + list(target_actor.parameters())
 
     rb = ReplayBuffer(args.buffer_size, obs_dim, action_space.shape[0], device)
     b_mini = mini_batch_size(args.batch_size, args.mini_batch_size)  # ALH
 
-    if run.checkpoint is not None:
-        saved = run.checkpoint
+    if (saved := run.checkpoint) is not None:
         for net, key in [(actor, "actor"), (qf1, "qf1"), (target_actor, "target_actor"), (qf1_target, "qf1_target"),
                          (q_optimizer, "q_optimizer"), (actor_optimizer, "actor_optimizer")]:
             net.load_state_dict(saved[key])
@@ -414,12 +376,10 @@ def main(args: Args):
             outputs.record(step, episodes, last_h, lambda h: critic_values(qf1, h, device, scaling))  # ALH: h'
 
         if run.checkpoint_due(global_step):
-            run.save_checkpoint(global_step + 1, {**networks(), **outputs.state_dict(),
-                                                  **hypothesis_checkpoint(model),  # ALH
-                                                  "q_optimizer": q_optimizer.state_dict(),
-                                                  "actor_optimizer": actor_optimizer.state_dict(),
-                                                  "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs),
-                                                  "obs": obs}, device, losses={**losses, **hyp_losses})  # ALH
+            state = {**networks(), **outputs.state_dict(), **hypothesis_checkpoint(model), "obs": obs,  # ALH: model
+                     "q_optimizer": q_optimizer.state_dict(), "actor_optimizer": actor_optimizer.state_dict(),
+                     "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs)}
+            run.save_checkpoint(global_step + 1, state, device, losses={**losses, **hyp_losses})  # ALH: hyp_losses
 
     run.finish(networks())
     envs.close()
@@ -427,8 +387,7 @@ def main(args: Args):
 
 
 def evaluate_model(args: Args):
-    """--evaluate-model: the model file's actor (tensors only, weights_only=True), rebuilt from the file's own flags,
-    over --eval-episodes; prints and returns the returns."""
+    """--evaluate-model: the model file's actor, rebuilt from the file's own flags, over --eval-episodes."""
     check_model_evaluation(args)
     check_args(args)
     file = ModelFile(args, Args, "ddpg_alh", "DDPG")

@@ -1,8 +1,7 @@
-# SAC augmented with hypotheses (ALH, "Augmenting Decision with Hypothesis in RL", ICML 2024, applied here to
-# SAC, which the paper does not cover: docs/sac.md lists the choices), in the style of CleanRL's
-# sac_continuous_action.py. ALH-g: --hypothesis (default); ALH-a: --adaptive; plain SAC from the same code:
-# --no-hypothesis. Everything about hypotheses lives in alh_wrappers, the run plumbing in cleanrl_alh/plumbing; the
-# algorithm lives here. `grep -n "# ALH"` lists every line that exists for hypotheses.
+# SAC augmented with hypotheses (ALH, "Augmenting Decision with Hypothesis in RL", ICML 2024; the paper has no SAC:
+# docs/sac.md lists the choices), in the style of CleanRL's sac_continuous_action.py. ALH-g: --hypothesis (default);
+# ALH-a: --adaptive; plain SAC: --no-hypothesis. Hypotheses live in alh_wrappers, the run plumbing in
+# cleanrl_alh/plumbing, the algorithm here; `grep -n "# ALH"` lists every line that exists for hypotheses.
 import math
 import os
 import random
@@ -29,29 +28,17 @@ from cleanrl_alh.plumbing.obs_maps import fit_obs_normalization, hypothesis_inpu
 from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
 from cleanrl_alh.plumbing.rules import ONLINE_RULES, non_negative, positive
 from cleanrl_alh.plumbing.run import Run
+from cleanrl_alh.plumbing.run_args import RunArgs
 
 
 @dataclass
-class Args:
+class Args(RunArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    seed: int = 1
-    """seed of the experiment"""
-    torch_deterministic: bool = True
-    """cuDNN's deterministic kernels; --no-torch-deterministic: faster ones on a GPU (the CPU is deterministic)"""
-    cuda: bool = True
-    """train on the GPU when one is available; --no-cuda: on the CPU"""
-    track: bool = False
-    """if toggled, this experiment will be tracked with Weights and Biases"""
-    wandb_project_name: str = "cleanRL"
-    """the wandb's project name"""
-    wandb_entity: str | None = None
-    """the entity (team) of wandb's project"""
     capture_video: bool = False
     """whether to capture videos of the agent performances (check out `runs/{run_name}/videos`)"""
     save_model: bool = False
-    """whether to save the model (actor, soft Q networks, targets, log_alpha, hypothesis model) into
-    `runs/{run_name}`"""
+    """whether to save the model (actor, soft Q networks, targets, log_alpha, hypothesis model) into the run folder"""
 
     # Algorithm specific arguments
     env_id: str = "Hopper-v4"
@@ -85,16 +72,12 @@ class Args:
     hidden_dim: int = 256
     """width of the two hidden layers of the actor and the soft Q networks (the authors' case study: 64)"""
     scale_bounded_obs: bool = True
-    """map each observation dimension whose Box has both bounds finite onto [-1, 1] before anything sees it
-    (replay buffer, actor, soft Q networks and, unless --hypothesis-input-scale says otherwise, the hypothesis
-    model); dimensions without them, all of MuJoCo's, pass unchanged; saved evaluation states and value curves
-    stay in raw states. Off: raw states, as CleanRL's SAC (why on by default: docs/design.md)"""
+    """map each dimension with finite Box bounds onto [-1, 1] for buffer, networks and M; --no-scale-bounded-obs:
+    the env's states, as CleanRL's SAC (why on by default: docs/design.md)"""
     normalize_obs: bool = False
-    """standardise each observation dimension by the mean and std of the random warm-up's states, fixed when
-    training starts, for the buffer, the networks and M (with --scale-bounded-obs: of the scaled states)"""
+    """standardise each dimension by the random warm-up's mean and std, fixed when training starts (docs/usage.md)"""
     hypothesis_input_scale: Literal["same", "raw", "scaled"] = "same"
-    """the states the hypothesis model reads: 'same' as the actor and critics, 'raw' the env's, or 'scaled' the
-    --scale-bounded-obs map of the env's, whatever the networks get (docs/usage.md)"""
+    """the states M reads: 'same' as the networks, 'raw' the env's, 'scaled' their --scale-bounded-obs map"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -108,8 +91,7 @@ class Args:
     adaptation: bool = True
     """evaluation adapts h' after every step; --no-adaptation keeps h_0 fixed (ablation)"""
     authors_rollout: bool = False
-    """reproduce the authors' two rollout quirks: ALH-g collects training data with the h' left at the end
-    of the last evaluation, and evaluation resets h' once per evaluation instead of at every episode"""
+    """the authors' rollout: ALH-g collects with the last evaluation's h'; evaluation resets h' once, not per episode"""
     hypothesis_dim: int = 64
     """size d_H of a hypothesis"""
     hypothesis_hidden_dim: int = 256
@@ -129,46 +111,24 @@ class Args:
     hypothesis_distance: Literal["mse", "l2"] = "mse"
     """D(o, h): 'mse' (the authors' code) or 'l2' (the paper's Eq. 4)"""
     bias_scheme: bool = False
-    """MultiNormEnv bias scheme: training episodes start in U(200, 260) and warm-up actions are zero; after
-    warm-up, actions are still sampled from the policy (SAC adds no exploration noise that could be switched
-    off: it explores through its policy's entropy); evaluation still starts from U(0, 600)"""
+    """MultiNormEnv: training starts in U(200, 260), zero warm-up actions, then the policy's samples (SAC has no
+    noise to switch off); evaluation U(0, 600)"""
 
     # Evaluation, outputs and checkpoints
     eval_frequency: int = 5000
     """evaluate the policy every this many steps"""
-    eval_episodes: int = 10
-    """number of episodes of each evaluation"""
     save_eval_states: bool = False
     """store the states visited by evaluation episodes in `runs/{run_name}/eval_states.npz`"""
     save_value_curves: bool = False
-    """MultiNormEnv only: at every evaluation, store the critics' value curve over s' in [0, 600] (the paper's
-    value monitoring; an ALH critic gets the h' that evaluation left) in `runs/{run_name}/value_curves.npz`"""
-    log_frequency: int = 100
-    """write losses to TensorBoard every this many steps (the only host synchronisations)"""
-    checkpoint_frequency: int = 0
-    """write a checkpoint to resume from every this many steps (0: never)"""
-    resume: str | None = None
-    """continue training from this checkpoint, in its folder and with the checkpoint's flags (a flag given beside
-    it may change run control and outputs only)"""
+    """MultiNormEnv: each evaluation's value curve over s' in [0, 600] (ALH: at its last h'), in value_curves.npz"""
     evaluate_model: str | None = None
     """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit"""
-    runs_dir: str = "runs"
-    """folder of the run folders"""
-    torch_threads: int = 0
-    """number of torch CPU threads (0: torch's default)"""
-    progress: bool = True
-    """show a progress bar with steps, SPS and the latest evaluation return"""
 
 
 # Every numeric flag and what it must be, checked before anything is built (a test walks them all).
-NUMERIC_RULES = {
-    **ONLINE_RULES,
-    "policy_lr": (positive, "positive"),
-    "q_lr": (positive, "positive"),
-    "policy_frequency": (positive, "positive"),
-    "target_network_frequency": (positive, "positive"),
-    "alpha": (non_negative, "a finite non-negative number"),
-}
+NUMERIC_RULES = {**ONLINE_RULES, "alpha": (non_negative, "a finite non-negative number"),
+                 **dict.fromkeys(("policy_lr", "q_lr", "policy_frequency", "target_network_frequency"),
+                                 (positive, "positive"))}
 
 
 def check_args(args: Args) -> None:
@@ -288,9 +248,8 @@ def temperature_loss(actor, log_alpha, s, h, target_entropy):  # ALH: h
 
 def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None,  # ALH: model
              hypothesis_input=None):  # ALH
-    """Deterministic episodes (tanh of the policy's mean) from a fresh env whose h' starts at the live h_0 in every
-    episode (in the first only with --authors-rollout) and adapts unless --no-adaptation
-    (plumbing.evaluation.evaluate_actor): returns (returns, episodes, last h')."""
+    """(returns, episodes, last h') of deterministic episodes (tanh of the policy's mean) whose h' starts at the live
+    h_0 in every episode (in the first only with --authors-rollout) and adapts unless --no-adaptation."""
     env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,  # ALH: model, adaptation
                    reset_hypothesis=not args.authors_rollout, scaling=scaling, hypothesis_input=hypothesis_input)()
     return evaluate_actor(env, actor, device, args.eval_episodes, eval_seed, bias_scheme_eval_options(args.bias_scheme),
@@ -298,8 +257,7 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False, scalin
 
 
 def twin_q_min(qf1, qf2, h, device, scaling=None):  # ALH: h
-    """min(Q1, Q2)(s, a, h) of numpy raw states and actions (plumbing.evaluation.value_reader): what value curves
-    read."""
+    """min(Q1, Q2)(s, a, h) of numpy raw states and actions: what value curves read."""
     return value_reader(lambda s, a, hs: torch.min(qf1(s, a, hs), qf2(s, a, hs)), h, device, scaling)  # ALH
 
 
@@ -332,16 +290,13 @@ def main(args: Args):
     fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
 
     # ALH: the hypothesis model (encoder M, denoiser phi, global hypothesis h_0) with its two optimisers
-    model = None  # ALH
-    if args.hypothesis:  # ALH
-        model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
-                                hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
-                                h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
-                                noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
-                                fused=fused).to(device)
+    model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
+                            hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
+                            h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
+                            noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
+                            fused=fused).to(device) if args.hypothesis else None
 
-    # env setup: SAME_STEP autoreset, so that every step is one real transition and the true final
-    # observation of an episode arrives in infos["final_obs"].
+    # env setup: SAME_STEP autoreset, so that every step is one real transition and the episode's last obs is final_obs
     envs = gym.vector.SyncVectorEnv(
         [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,  # ALH
                   scaling=scaling, hypothesis_input=hyp_input)],  # ALH
@@ -352,13 +307,11 @@ def main(args: Args):
     qf1_target, qf2_target = build_agent(args, obs_dim, action_space, device)[1:]
     qf1_target.load_state_dict(qf1.state_dict())
     qf2_target.load_state_dict(qf2.state_dict())
-    critic_params = list(qf1.parameters()) + list(qf2.parameters())
-    actor_params = list(actor.parameters())
-    if model is not None and not args.detach:  # ALH: no-detach ablation: actor and critic losses also train M
-        critic_params += list(model.encoder.parameters())  # ALH
-        actor_params += list(model.encoder.parameters())  # ALH
-    q_optimizer = torch.optim.Adam(critic_params, lr=args.q_lr, fused=fused)
-    actor_optimizer = torch.optim.Adam(actor_params, lr=args.policy_lr, fused=fused)
+    # ALH: the --no-detach ablation: the actor's and the critics' losses also train M's encoder
+    encoder = list(model.encoder.parameters()) if model is not None and not args.detach else []  # ALH
+    q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()) + encoder, lr=args.q_lr,  # ALH
+                                   fused=fused)
+    actor_optimizer = torch.optim.Adam(list(actor.parameters()) + encoder, lr=args.policy_lr, fused=fused)  # ALH
     online = list(qf1.parameters()) + list(qf2.parameters())
     targets = list(qf1_target.parameters()) + list(qf2_target.parameters())
 
@@ -375,8 +328,7 @@ def main(args: Args):
     rb = ReplayBuffer(args.buffer_size, obs_dim, action_space.shape[0], device)
     b_mini = mini_batch_size(args.batch_size, args.mini_batch_size)  # ALH
 
-    if run.checkpoint is not None:
-        saved = run.checkpoint
+    if (saved := run.checkpoint) is not None:
         for net, key in [(actor, "actor"), (qf1, "qf1"), (qf2, "qf2"), (qf1_target, "qf1_target"),
                          (qf2_target, "qf2_target"), (q_optimizer, "q_optimizer"),
                          (actor_optimizer, "actor_optimizer")]:
@@ -518,14 +470,12 @@ def main(args: Args):
             outputs.record(step, episodes, last_h, lambda h: twin_q_min(qf1, qf2, h, device, scaling))  # ALH: h'
 
         if run.checkpoint_due(global_step):
-            run.save_checkpoint(global_step + 1, {**networks(), **outputs.state_dict(),
-                                                  **hypothesis_checkpoint(model),  # ALH
-                                                  "q_optimizer": q_optimizer.state_dict(),
-                                                  "actor_optimizer": actor_optimizer.state_dict(),
-                                                  "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs),
-                                                  "obs": obs, **({"a_optimizer": a_optimizer.state_dict()}
-                                                                 if args.autotune else {})},
-                                device, losses={**losses, **hyp_losses})  # ALH: hyp_losses
+            state = {**networks(), **outputs.state_dict(), **hypothesis_checkpoint(model), "obs": obs,  # ALH: model
+                     "q_optimizer": q_optimizer.state_dict(), "actor_optimizer": actor_optimizer.state_dict(),
+                     "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs)}
+            if args.autotune:
+                state["a_optimizer"] = a_optimizer.state_dict()
+            run.save_checkpoint(global_step + 1, state, device, losses={**losses, **hyp_losses})  # ALH: hyp_losses
 
     run.finish(networks())
     envs.close()
@@ -533,8 +483,7 @@ def main(args: Args):
 
 
 def evaluate_model(args: Args):
-    """--evaluate-model: the model file's actor (tensors only, weights_only=True), rebuilt from the file's own flags,
-    over --eval-episodes; prints and returns the returns."""
+    """--evaluate-model: the model file's actor, rebuilt from the file's own flags, over --eval-episodes."""
     check_model_evaluation(args)
     check_args(args)
     file = ModelFile(args, Args, "sac_alh", "SAC")

@@ -1,9 +1,7 @@
-# TD3 augmented with hypotheses (ALH, "Augmenting Decision with Hypothesis in RL", ICML 2024),
-# in the style of CleanRL's td3_continuous_action.py. ALH-g: --hypothesis (default);
-# ALH-a: --adaptive; plain TD3 from the same code: --no-hypothesis.
-# Everything about hypotheses lives in alh_wrappers, the run plumbing (checks, run folder, outputs, checkpoints,
-# replay buffer, evaluation episodes) in cleanrl_alh/plumbing; the algorithm lives here. `grep -n "# ALH"` lists
-# every line that exists for hypotheses.
+# TD3 augmented with hypotheses (ALH, "Augmenting Decision with Hypothesis in RL", ICML 2024), in the style of
+# CleanRL's td3_continuous_action.py. ALH-g: --hypothesis (default); ALH-a: --adaptive; plain TD3: --no-hypothesis.
+# Hypotheses live in alh_wrappers, the run plumbing in cleanrl_alh/plumbing, the algorithm here; `grep -n "# ALH"`
+# lists every line that exists for hypotheses.
 import os
 import random
 import time
@@ -16,7 +14,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from alh_wrappers import HypothesisModel, HypothesisObservationWrapper, split_observation
+from alh_wrappers import HypothesisModel, HypothesisObservationWrapper, split_observation, stand_in_hypothesis
 from cleanrl_alh.plumbing.checkpoints import hypothesis_checkpoint, resume_training, snapshot_envs
 from cleanrl_alh.plumbing.checks import check_model_evaluation, check_online_args, mini_batch_size
 from cleanrl_alh.plumbing.command_line import one_sentence_errors, parse_command_line
@@ -29,24 +27,13 @@ from cleanrl_alh.plumbing.obs_maps import fit_obs_normalization, hypothesis_inpu
 from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
 from cleanrl_alh.plumbing.rules import ONLINE_RULES, non_negative, positive
 from cleanrl_alh.plumbing.run import Run
+from cleanrl_alh.plumbing.run_args import RunArgs
 
 
 @dataclass
-class Args:
+class Args(RunArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    seed: int = 1
-    """seed of the experiment"""
-    torch_deterministic: bool = True
-    """cuDNN's deterministic kernels; --no-torch-deterministic: faster ones on a GPU (the CPU is deterministic)"""
-    cuda: bool = True
-    """train on the GPU when one is available; --no-cuda: on the CPU"""
-    track: bool = False
-    """if toggled, this experiment will be tracked with Weights and Biases"""
-    wandb_project_name: str = "cleanRL"
-    """the wandb's project name"""
-    wandb_entity: str | None = None
-    """the entity (team) of wandb's project"""
     capture_video: bool = False
     """whether to capture videos of the agent performances (check out `runs/{run_name}/videos`)"""
     save_model: bool = False
@@ -82,14 +69,11 @@ class Args:
     hidden_dim: int = 256
     """width of the two hidden layers of the actor and the critics (the authors' case study: 64)"""
     scale_bounded_obs: bool = False
-    """map each observation dimension whose Box has both bounds finite onto [-1, 1] for the buffer, the networks and
-    M; the others, all of MuJoCo's, pass unchanged. Off: the authors' raw states (MultiNormEnv: s in [0, 600])"""
+    """map each dimension with finite Box bounds onto [-1, 1] for buffer, networks and M (off: the env's states)"""
     normalize_obs: bool = False
-    """standardise each observation dimension by the mean and std of the random warm-up's states, fixed when
-    training starts, for the buffer, the networks and M (with --scale-bounded-obs: of the scaled states)"""
+    """standardise each dimension by the random warm-up's mean and std, fixed when training starts (docs/usage.md)"""
     hypothesis_input_scale: Literal["same", "raw", "scaled"] = "same"
-    """the states the hypothesis model reads: 'same' as the actor and critics, 'raw' the env's, or 'scaled' the
-    --scale-bounded-obs map of the env's, whatever the networks get (docs/usage.md)"""
+    """the states M reads: 'same' as the networks, 'raw' the env's, 'scaled' their --scale-bounded-obs map"""
 
     # ALH specific arguments
     hypothesis: bool = True
@@ -103,8 +87,7 @@ class Args:
     adaptation: bool = True
     """evaluation adapts h' after every step; --no-adaptation keeps h_0 fixed (ablation)"""
     authors_rollout: bool = False
-    """reproduce the authors' two rollout quirks: ALH-g collects training data with the h' left at the end
-    of the last evaluation, and evaluation resets h' once per evaluation instead of at every episode"""
+    """the authors' rollout: ALH-g collects with the last evaluation's h'; evaluation resets h' once, not per episode"""
     hypothesis_dim: int = 64
     """size d_H of a hypothesis"""
     hypothesis_hidden_dim: int = 256
@@ -124,49 +107,25 @@ class Args:
     hypothesis_distance: Literal["mse", "l2"] = "mse"
     """D(o, h): 'mse' (the authors' code) or 'l2' (the paper's Eq. 4)"""
     stand_in_hypothesis: Literal["none", "zero", "constant"] = "none"
-    """a control for plain TD3 (--no-hypothesis only): the actor and critics get d_H more inputs, as ALH's, fed 'zero'
-    (h = 0: plain TD3's functions, only the initial weights' scale differs) or 'constant' (one random unit vector,
-    drawn from --seed, the same at every call: a hypothesis that never changes)"""
+    """plain TD3 (--no-hypothesis) given ALH's input width, fed 'zero' (h = 0) or 'constant' (one random unit h from
+    --seed at every call): the controls of docs/case_study.md"""
     bias_scheme: bool = False
-    """MultiNormEnv bias scheme: training episodes start in U(200, 260), warm-up actions are zero, no
-    exploration noise; evaluation still starts from U(0, 600)"""
+    """MultiNormEnv: training starts in U(200, 260), zero warm-up actions, no exploration noise; evaluation U(0, 600)"""
 
     # Evaluation, outputs and checkpoints
     eval_frequency: int = 5000
     """evaluate the policy every this many steps"""
-    eval_episodes: int = 10
-    """number of episodes of each evaluation"""
     save_eval_states: bool = False
     """store the states visited by evaluation episodes in `runs/{run_name}/eval_states.npz`"""
     save_value_curves: bool = False
-    """MultiNormEnv only: at every evaluation, store the critics' value curve over s' in [0, 600] (the paper's
-    value monitoring; an ALH critic gets the h' that evaluation left) in `runs/{run_name}/value_curves.npz`"""
-    log_frequency: int = 100
-    """write losses to TensorBoard every this many steps (the only host synchronisations)"""
-    checkpoint_frequency: int = 0
-    """write a checkpoint to resume from every this many steps (0: never)"""
-    resume: str | None = None
-    """continue training from this checkpoint, in its folder and with the checkpoint's flags (a flag given beside
-    it may change run control and outputs only)"""
+    """MultiNormEnv: each evaluation's value curve over s' in [0, 600] (ALH: at its last h'), in value_curves.npz"""
     evaluate_model: str | None = None
     """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit"""
-    runs_dir: str = "runs"
-    """folder of the run folders"""
-    torch_threads: int = 0
-    """number of torch CPU threads (0: torch's default)"""
-    progress: bool = True
-    """show a progress bar with steps, SPS and the latest evaluation return"""
 
 
 # Every numeric flag and what it must be, checked before anything is built (a test walks them all).
-NUMERIC_RULES = {
-    **ONLINE_RULES,
-    "learning_rate": (positive, "positive"),
-    "policy_noise": (non_negative, "non-negative"),
-    "exploration_noise": (non_negative, "non-negative"),
-    "policy_frequency": (positive, "positive"),
-    "noise_clip": (non_negative, "non-negative"),
-}
+NUMERIC_RULES = {**ONLINE_RULES, "learning_rate": (positive, "positive"), "policy_frequency": (positive, "positive"),
+                 **dict.fromkeys(("policy_noise", "exploration_noise", "noise_clip"), (non_negative, "non-negative"))}
 
 
 def check_args(args: Args) -> None:
@@ -197,8 +156,7 @@ def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=Fal
 
 
 # ALGO LOGIC: initialize agent here:
-def with_stand_in(h, stand_in, x):  # ALH: the networks' h, or --stand-in-hypothesis's
-    """h, or where none is given the --stand-in-hypothesis buffer (or None) for every row of x."""
+def with_stand_in(h, stand_in, x):  # ALH: h, or where none is given the --stand-in-hypothesis buffer for each row
     return stand_in.expand(len(x), -1) if h is None and stand_in is not None else h  # ALH
 
 
@@ -221,20 +179,16 @@ class QNetwork(nn.Module):
 
 
 class TwinQNetwork(nn.Module):
-    """TD3's two critics Q1 and Q2: two QNetworks, each initialised and trained on its own, whose weights are
-    stacked along a first dimension of size 2 (index 0: Q1, index 1: Q2), so that one batched matrix multiply
-    per layer evaluates both. ``forward`` gives both values, shape (2, B, 1); ``q1`` and ``q2`` give one;
-    ``critic_state_dicts`` and ``load_critic_state_dicts`` read and write them in QNetwork's layout."""
+    """TD3's critics Q1 and Q2, two QNetworks initialised on their own, weights stacked (index 0: Q1) so that one
+    batched matmul per layer gives both values, shape (2, B, 1); model files hold each in QNetwork's layout."""
 
-    LAYERS = ("fc1", "fc2", "fc3")
+    KEYS = ("fc1.weight", "fc1.bias", "fc2.weight", "fc2.bias", "fc3.weight", "fc3.bias")  # QNetwork's state dict
 
     def __init__(self, obs_dim, action_dim, hypothesis_dim=0, hidden_dim=256, stand_in=None):  # ALH: d_H
         super().__init__()
-        critics = [QNetwork(obs_dim, action_dim, hypothesis_dim, hidden_dim) for _ in range(2)]  # ALH; Q1, then Q2
-        for layer in self.LAYERS:
-            for kind in ("weight", "bias"):
-                stacked = torch.stack([getattr(getattr(q, layer), kind).detach() for q in critics])
-                self.register_parameter(f"{layer}_{kind}", nn.Parameter(stacked))
+        critics = [QNetwork(obs_dim, action_dim, hypothesis_dim, hidden_dim).state_dict() for _ in range(2)]  # ALH
+        for key in self.KEYS:  # Q1's, then Q2's initial weights: two QNetworks' random stream
+            self.register_parameter(key.replace(".", "_"), nn.Parameter(torch.stack([q[key] for q in critics])))
         self.register_buffer("stand_in", stand_in)  # --stand-in-hypothesis: the h read when none is given
 
     def inputs(self, x, a, h):  # ALH: h
@@ -264,15 +218,13 @@ class TwinQNetwork(nn.Module):
     def critic_state_dicts(self):
         """(Q1's, Q2's) state dicts in QNetwork's layout."""
         stand_in = {} if self.stand_in is None else {"stand_in": self.stand_in.clone()}
-        return tuple({**{f"{layer}.{kind}": getattr(self, f"{layer}_{kind}")[i].detach().clone()
-                         for layer in self.LAYERS for kind in ("weight", "bias")}, **stand_in} for i in (0, 1))
+        return tuple({**{key: getattr(self, key.replace(".", "_"))[i].detach().clone() for key in self.KEYS},
+                      **stand_in} for i in (0, 1))
 
     def load_critic_state_dicts(self, qf1_state, qf2_state):
         with torch.no_grad():
-            for layer in self.LAYERS:
-                for kind in ("weight", "bias"):
-                    key = f"{layer}.{kind}"
-                    getattr(self, f"{layer}_{kind}").copy_(torch.stack([qf1_state[key], qf2_state[key]]))
+            for key in self.KEYS:
+                getattr(self, key.replace(".", "_")).copy_(torch.stack([qf1_state[key], qf2_state[key]]))
 
 
 class Actor(nn.Module):
@@ -299,9 +251,8 @@ class Actor(nn.Module):
 
 def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None,  # ALH: model
              hypothesis_input=None):  # ALH
-    """Deterministic episodes from a fresh env whose h' starts at the live h_0 in every episode (in the first only
-    with --authors-rollout) and adapts unless --no-adaptation (plumbing.evaluation.evaluate_actor): returns
-    (returns, episodes, last h')."""
+    """(returns, episodes, last h') of deterministic episodes whose h' starts at the live h_0 in every episode (in the
+    first only with --authors-rollout) and adapts unless --no-adaptation."""
     env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,  # ALH: model, adaptation
                    reset_hypothesis=not args.authors_rollout, scaling=scaling, hypothesis_input=hypothesis_input)()
     return evaluate_actor(env, actor, device, args.eval_episodes, eval_seed, bias_scheme_eval_options(args.bias_scheme),
@@ -309,24 +260,12 @@ def evaluate(actor, model, args, device, eval_seed, capture_states=False, scalin
 
 
 def twin_q_min(qf1, qf2, h, device, scaling=None):  # ALH: h
-    """min(Q1, Q2)(s, a, h) of numpy raw states and actions (plumbing.evaluation.value_reader): what value curves
-    read."""
+    """min(Q1, Q2)(s, a, h) of numpy raw states and actions: what value curves read."""
     return value_reader(lambda s, a, hs: torch.min(qf1(s, a, hs), qf2(s, a, hs)), h, device, scaling)  # ALH
 
 
-def stand_in_hypothesis(args):
-    """--stand-in-hypothesis: None, h = 0, or one unit vector from its own generator (the global random streams, and
-    so every initial weight, are those of --stand-in-hypothesis zero)."""
-    if args.stand_in_hypothesis == "none":
-        return None
-    if args.stand_in_hypothesis == "zero":
-        return torch.zeros(1, args.hypothesis_dim)  # ALH: h's width
-    h = torch.randn(1, args.hypothesis_dim, generator=torch.Generator().manual_seed(args.seed))  # ALH: h's width
-    return h / torch.linalg.vector_norm(h)  # ALH
-
-
 def build_agent(args, obs_dim, action_space, device):
-    stand_in = stand_in_hypothesis(args)
+    stand_in = stand_in_hypothesis(args.stand_in_hypothesis, args.hypothesis_dim, args.seed)  # ALH: a control's h
     h_dim = args.hypothesis_dim if args.hypothesis or stand_in is not None else 0  # ALH
     actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim, stand_in).to(device)  # ALH: h's width
     qf = TwinQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim, stand_in).to(device)  # ALH: h's width
@@ -353,16 +292,13 @@ def main(args: Args):
     fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
 
     # ALH: the hypothesis model (encoder M, denoiser phi, global hypothesis h_0) with its two optimisers
-    model = None  # ALH
-    if args.hypothesis:  # ALH
-        model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
-                                hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
-                                h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
-                                noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
-                                fused=fused).to(device)
+    model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
+                            hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
+                            h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
+                            noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
+                            fused=fused).to(device) if args.hypothesis else None
 
-    # env setup: SAME_STEP autoreset, so that every step is one real transition and the true final
-    # observation of an episode arrives in infos["final_obs"].
+    # env setup: SAME_STEP autoreset, so that every step is one real transition and the episode's last obs is final_obs
     envs = gym.vector.SyncVectorEnv(
         [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,  # ALH
                   scaling=scaling, hypothesis_input=hyp_input)],  # ALH
@@ -370,8 +306,7 @@ def main(args: Args):
     )
     action_low, action_high = envs.single_action_space.low, envs.single_action_space.high
     # per-dimension bounds (CleanRL clamps with the first dimension's only)
-    action_low_t = torch.as_tensor(action_low, dtype=torch.float32, device=device)
-    action_high_t = torch.as_tensor(action_high, dtype=torch.float32, device=device)
+    action_low_t, action_high_t = torch.tensor(np.array([action_low, action_high]), dtype=torch.float32, device=device)
 
     actor, qf = build_agent(args, obs_dim, action_space, device)  # qf: the twin critics Q1 and Q2
     # Each target is drawn as part of a whole agent, then overwritten: the published runs' random stream, which
@@ -380,21 +315,17 @@ def main(args: Args):
     target_actor = build_agent(args, obs_dim, action_space, device)[0]
     target_actor.load_state_dict(actor.state_dict())
     qf_target.load_state_dict(qf.state_dict())
-    critic_params = list(qf.parameters())
-    actor_params = list(actor.parameters())
-    if model is not None and not args.detach:  # ALH: no-detach ablation: actor and critic losses also train M
-        critic_params += list(model.encoder.parameters())  # ALH
-        actor_params += list(model.encoder.parameters())  # ALH
-    q_optimizer = torch.optim.Adam(critic_params, lr=args.learning_rate, fused=fused)
-    actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=fused)
+    # ALH: the --no-detach ablation: the actor's and the critics' losses also train M's encoder
+    encoder = list(model.encoder.parameters()) if model is not None and not args.detach else []  # ALH
+    q_optimizer = torch.optim.Adam(list(qf.parameters()) + encoder, lr=args.learning_rate, fused=fused)  # ALH: encoder
+    actor_optimizer = torch.optim.Adam(list(actor.parameters()) + encoder, lr=args.learning_rate, fused=fused)  # ALH
     online = list(qf.parameters()) + list(actor.parameters())
     targets = list(qf_target.parameters()) + list(target_actor.parameters())
 
     rb = ReplayBuffer(args.buffer_size, obs_dim, action_space.shape[0], device)
     b_mini = mini_batch_size(args.batch_size, args.mini_batch_size)  # ALH
 
-    if run.checkpoint is not None:
-        saved = run.checkpoint
+    if (saved := run.checkpoint) is not None:
         for net, key in [(actor, "actor"), (target_actor, "target_actor"), (actor_optimizer, "actor_optimizer"),
                          (q_optimizer, "q_optimizer")]:
             net.load_state_dict(saved[key])
@@ -522,12 +453,10 @@ def main(args: Args):
             outputs.record(step, episodes, last_h, lambda h: twin_q_min(qf.q1, qf.q2, h, device, scaling))  # ALH: h'
 
         if run.checkpoint_due(global_step):
-            run.save_checkpoint(global_step + 1, {**networks(), **outputs.state_dict(),
-                                                  **hypothesis_checkpoint(model),  # ALH
-                                                  "q_optimizer": q_optimizer.state_dict(),
-                                                  "actor_optimizer": actor_optimizer.state_dict(),
-                                                  "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs),
-                                                  "obs": obs}, device, losses={**losses, **hyp_losses})  # ALH
+            state = {**networks(), **outputs.state_dict(), **hypothesis_checkpoint(model), "obs": obs,  # ALH: model
+                     "q_optimizer": q_optimizer.state_dict(), "actor_optimizer": actor_optimizer.state_dict(),
+                     "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs)}
+            run.save_checkpoint(global_step + 1, state, device, losses={**losses, **hyp_losses})  # ALH: hyp_losses
 
     run.finish(networks())
     envs.close()
@@ -535,8 +464,7 @@ def main(args: Args):
 
 
 def evaluate_model(args: Args):
-    """--evaluate-model: the model file's actor (tensors only, weights_only=True), rebuilt from the file's own flags,
-    over --eval-episodes; prints and returns the returns."""
+    """--evaluate-model: the model file's actor, rebuilt from the file's own flags, over --eval-episodes."""
     check_model_evaluation(args)
     check_args(args)
     file = ModelFile(args, Args, "td3_alh", "TD3")

@@ -40,24 +40,13 @@ from cleanrl_alh.plumbing.files import check_finite
 from cleanrl_alh.plumbing.minari_datasets import load_dataset, model_file_env
 from cleanrl_alh.plumbing.rules import LEARNER_RULES, non_negative, positive
 from cleanrl_alh.plumbing.run import Run
+from cleanrl_alh.plumbing.run_args import RunArgs
 
 
 @dataclass
-class Args:
+class Args(RunArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
-    seed: int = 1
-    """seed of the experiment"""
-    torch_deterministic: bool = True
-    """cuDNN's deterministic kernels; --no-torch-deterministic: faster ones on a GPU (the CPU is deterministic)"""
-    cuda: bool = True
-    """train on the GPU when one is available; --no-cuda: on the CPU"""
-    track: bool = False
-    """if toggled, this experiment will be tracked with Weights and Biases"""
-    wandb_project_name: str = "cleanRL"
-    """the wandb's project name"""
-    wandb_entity: str | None = None
-    """the entity (team) of wandb's project"""
     save_model: bool = False
     """whether to save the model (actor, critics, targets, hypothesis model, state statistics, evaluation env spec) into
     `runs/{run_name}`"""
@@ -125,24 +114,9 @@ class Args:
     # Evaluation, outputs and checkpoints
     eval_frequency: int = 5000
     """evaluate the policy every this many gradient steps"""
-    eval_episodes: int = 10
-    """number of episodes of each evaluation"""
-    log_frequency: int = 100
-    """write losses to TensorBoard every this many steps (the only host synchronisations)"""
-    checkpoint_frequency: int = 0
-    """write a checkpoint to resume from every this many steps (0: never)"""
-    resume: str | None = None
-    """continue training from this checkpoint, in its folder and with the checkpoint's flags (a flag given beside
-    it may change run control and outputs only)"""
     evaluate_model: str | None = None
     """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit (needs no
     dataset)"""
-    runs_dir: str = "runs"
-    """folder of the run folders"""
-    torch_threads: int = 0
-    """number of torch CPU threads (0: torch's default)"""
-    progress: bool = True
-    """show a progress bar with steps, SPS and the latest evaluation return"""
 
 
 # Flags that only mean something with hypotheses.

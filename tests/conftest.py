@@ -95,10 +95,12 @@ def script(request):
 
 
 def field_docstrings(script: Path, class_name: str = "Args") -> dict[str, str]:
-    """Each dataclass field's docstring, read from the script's source as tyro reads it."""
+    """Each dataclass field's docstring, read from the script's source as tyro reads it (and from RunArgs's, for the
+    fields a script's Args takes from it)."""
     tree = ast.parse(script.read_text())
     (cls,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == class_name]
-    docs = {}
+    bases = {b.id for b in cls.bases if isinstance(b, ast.Name)}
+    docs = field_docstrings(ROOT / "cleanrl_alh" / "plumbing" / "run_args.py", "RunArgs") if "RunArgs" in bases else {}
     for node, nxt in zip(cls.body, cls.body[1:], strict=False):
         if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
             docs[node.target.id] = " ".join(nxt.value.value.split())

@@ -78,3 +78,17 @@ def test_a_stand_in_beside_hypotheses_is_one_clear_sentence(td3, tmp_path):
         td3.check_args(tiny_args(td3, tmp_path, stand_in_hypothesis="zero"))
     result = cli("--env-id", "MultiNormEnv-v0", "--stand-in-hypothesis", "sometimes", "--total-timesteps", "10")
     assert result.returncode != 0 and "Traceback" not in result.stderr
+
+
+def test_the_plug_in_s_stand_ins_are_none_zero_or_one_seeded_unit_vector_that_leaves_the_global_stream_alone():
+    from alh_wrappers import stand_in_hypothesis
+
+    assert stand_in_hypothesis("none", 8, seed=1) is None
+    assert torch.equal(stand_in_hypothesis("zero", 8, seed=1), torch.zeros(1, 8))
+    torch.manual_seed(0)
+    before = torch.get_rng_state()
+    h = stand_in_hypothesis("constant", 8, seed=3)
+    assert torch.equal(torch.get_rng_state(), before)
+    assert h.shape == (1, 8) and torch.linalg.vector_norm(h).item() == pytest.approx(1.0, abs=1e-6)
+    assert torch.equal(h, stand_in_hypothesis("constant", 8, seed=3))
+    assert not torch.equal(h, stand_in_hypothesis("constant", 8, seed=4))

@@ -12,5 +12,6 @@ into a script, and nothing here knows the updates of TD3, DDPG or SAC.
 * ``evaluation``: evaluation episodes, value readers, --evaluate-model's model file;
 * ``eval_outputs``: eval_states.npz, value_curves.npz and the last evaluation's h';
 * ``run``: a run's folder, writer, progress, eval.csv, checkpoints and model file;
+* ``run_args``: RunArgs, the flags every script shares (seeding, device, tracking, logging, checkpoints);
 * ``minari_datasets``: the offline script's datasets.
 """
