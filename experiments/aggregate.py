@@ -48,7 +48,8 @@ from experiments.shared.runs import sweep_curves, value_column
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="python -m experiments.aggregate", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, help="a results folder of experiments/sweep.py")
     parser.add_argument("--out", type=Path, default=None,
                         help=f"default: <results>/aggregate; with --authors, a markdown file to write ({AUTHORS_PAGE})")

@@ -86,7 +86,7 @@ def markdown(rows: list[tuple[str, str, int, dict]]) -> str:
 
 
 def main(argv=None) -> str:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m experiments.compare_reruns", description=__doc__.split("\n\n")[0])
     parser.add_argument("--original", type=Path, required=True, help="the results folder of the committed runs")
     parser.add_argument("--rerun", type=Path, required=True, help="the results folder of the same runs made again")
     opts = parser.parse_args(argv)

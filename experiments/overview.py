@@ -137,7 +137,8 @@ def draw(folders: list[Path], out: Path) -> None:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="python -m experiments.overview", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "overview.png")
     parser.add_argument("--case-study", type=Path, nargs="+", default=CASE_STUDY_DEFAULT,
                         help="case-study results folders, in order of preference")

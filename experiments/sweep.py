@@ -121,7 +121,8 @@ def run_on_ray(jobs, opts) -> list:
 
 def parse_args(argv=None):
     """Flags over the preset's values; the flags of the other setting (online or offline) are refused."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="python -m experiments.sweep", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=list(PRESETS), default="small",
                         help="see above; paper, halfcheetah-150k[-norm] and hopper-200k run with "
                              "--truncation-as-terminal (the authors' time limits), small and sac-halfcheetah-50k "

@@ -163,7 +163,7 @@ def test_bad_flags_give_one_sentence(capsys, argv, message):
         md.parse_args(argv)
     assert exit_info.value.code == 2
     error = capsys.readouterr().err.strip().splitlines()[-1]
-    assert error.startswith("make_datasets.py: error: ") and message in error
+    assert error.startswith("python -m experiments.offline.make_datasets: error: ") and message in error
 
 
 def test_tiny_build_of_every_kind_reruns_and_reuses(tmp_path, datasets_root, capsys):

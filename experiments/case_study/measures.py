@@ -109,7 +109,8 @@ def record_measures(folder: Path) -> None:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="python -m experiments.case_study.measures", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("folders", type=Path, nargs="+", help="case-study results folders of single runs")
     for folder in parser.parse_args(argv).folders:
         record_measures(folder)

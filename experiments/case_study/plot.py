@@ -38,7 +38,8 @@ from experiments.shared.authors_runs import case_study_runs
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="python -m experiments.case_study.plot", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, nargs="+", default=[DEFAULT_RESULTS],
                         help="one or more results folders of experiments/case_study/run.py")
     parser.add_argument("--out", type=Path, default=None, help="default: <first results folder>/figures")

@@ -194,7 +194,8 @@ def jobs(agents, schemes, seeds, total_timesteps, learning_starts, eval_frequenc
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="python -m experiments.case_study.run", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--paper", action="store_true",
                         help="the paper's budget: 2M steps, 10 seeds, 25k warm-up, evaluation every 5000 steps")
     parser.add_argument("--seeds", type=int, default=5, help="number of seeds (1, 2, ... unless --first-seed)")

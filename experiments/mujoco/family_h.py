@@ -48,7 +48,8 @@ def family_table(curves: dict, steps=STEPS) -> str:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="python -m experiments.mujoco.family_h", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, required=True)
     parser.add_argument("--out", type=Path, default=None, help="a markdown file to write (default: print)")
     opts = parser.parse_args(argv)

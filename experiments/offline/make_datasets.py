@@ -156,7 +156,7 @@ def make_env_datasets(env_id: str, opts: argparse.Namespace) -> list[str]:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="make_datasets.py", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m experiments.offline.make_datasets", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=list(PRESETS), default="small")
     parser.add_argument("--envs", nargs="+", choices=list(ENV_NAMES), help="default: the preset's")
