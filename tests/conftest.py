@@ -15,6 +15,7 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+import envs  # noqa: F401  (registers MultiNormEnv-v0, which tests make directly, whatever test runs first)
 from alh_wrappers import HypothesisModel
 
 ROOT = Path(__file__).resolve().parents[1]
