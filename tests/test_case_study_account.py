@@ -46,13 +46,17 @@ def test_measures_table_and_figure(tmp_path):
     fake_arm(root, "case_study_measures", "alh-g", set(), seeds=range(1, 4))
     for seed, share in zip(range(1, 4), (0.9, 0.95, 1.0), strict=True):
         measures = {name: 0.5 for name in account.SHOWN} | {"saturated_share": share}
+        if seed == 1:  # written before the h'-after-its-first-step measures existed
+            measures = {name: x for name, x in measures.items() if not name.startswith("adaptive_later")}
+            measures["h0_norm"] = 0.1
         (root / "case_study_measures" / f"alh-g__non-bias__seed{seed}" / "hypothesis_measures.json").write_text(
             json.dumps(measures))
     account.main(["--results-root", str(root), "--out", str(tmp_path / "out")])
     page = (tmp_path / "out" / "account.md").read_text()
     assert "| measure | ALH-g (seeds 1-10), n = 3 |" in page
     assert "| M's first layer: share of (unit, tuple) saturated | 0.95 [0.9, 1] |" in page
-    assert "| h_0: norm | 0.5 [0.5, 0.5] |" in page
+    assert "| h_0: norm | 0.5 [0.1, 0.5] |" in page
+    assert "| h' after its first step (h_0 left): rms distance to mean | 0.5 [0.5, 0.5] (n = 2) |" in page
     assert "| unit embeddings: 1 - norm of their mean (0: all equal) | 0.5 [0.5, 0.5] |" in page
     assert (tmp_path / "out" / "hypothesis_measures.png").stat().st_size > 1000
     account.main(["--results-root", str(root), "--out", str(tmp_path / "only"), "--parts", "measures"])

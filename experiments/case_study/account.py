@@ -141,6 +141,11 @@ def measures_of(root: Path, folder: str, agent: str) -> list[dict]:
             if (root / folder / f"{agent}__non-bias__seed{r['seed']}" / MEASURES).is_file()]
 
 
+def values(measures: list[dict], name: str) -> np.ndarray:
+    """A measure as shown, of the runs that recorded it."""
+    return np.array([shown(m, name) for m in measures if name in m])
+
+
 def measured_label(folder: str, agent: str) -> str:
     return f"{LABELS[agent]} ({'seeds 31-90' if folder == CONFIRM[0] else 'seeds 1-10'})"
 
@@ -155,11 +160,14 @@ def measures_table(measured: dict[tuple[str, str], list[dict]]) -> str:
     for name, what in SHOWN.items():
         cells = []
         for key in columns:
-            x = np.array([shown(m, name) for m in measured[key]])
-            cells.append(f"{np.median(x):.3g} [{x.min():.3g}, {x.max():.3g}]")
+            x = values(measured[key], name)
+            n = "" if len(x) == len(measured[key]) else f" (n = {len(x)})"
+            cells.append(f"{np.median(x):.3g} [{x.min():.3g}, {x.max():.3g}]{n}" if len(x) else "–")
         lines.append(f"| {what} | " + " | ".join(cells) + " |")
     lines += ["", "Median [min, max] over seeds, from each run's model at 50k and its last checkpoint's replay buffer "
-              "(experiments/case_study_measures.py); distances between vectors of d_H = 64."]
+              "(python -m experiments.case_study.measures); distances between vectors of d_H = 64. A cell over fewer "
+              "seeds than its column says how many: the runs whose measures were written before that measure "
+              "existed and whose model files are gone."]
     return "\n".join(lines) + "\n"
 
 
@@ -171,7 +179,7 @@ def draw_measures(measured: dict[tuple[str, str], list[dict]], path: Path) -> No
     rng = np.random.default_rng(0)  # horizontal jitter only, so that equal values stay visible
     for ax, (name, what) in zip(axes.flat, SHOWN.items(), strict=False):
         for i, key in enumerate(columns):
-            x = np.array([shown(m, name) for m in measured[key]])
+            x = values(measured[key], name)
             ax.plot(i + rng.uniform(-0.15, 0.15, len(x)), x, "o", ms=3, alpha=0.7)
         ax.set_xticks(range(len(columns)), [measured_label(*k) for k in columns], fontsize=6)
         ax.set_title(what, fontsize=7)
