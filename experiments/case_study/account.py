@@ -181,7 +181,7 @@ def draw_measures(measured: dict[tuple[str, str], list[dict]], path: Path) -> No
         for i, key in enumerate(columns):
             x = values(measured[key], name)
             ax.plot(i + rng.uniform(-0.15, 0.15, len(x)), x, "o", ms=3, alpha=0.7)
-        ax.set_xticks(range(len(columns)), [measured_label(*k) for k in columns], fontsize=6)
+        ax.set_xticks(range(len(columns)), [measured_label(*k).replace(" (", "\n(") for k in columns], fontsize=6)
         ax.set_title(what, fontsize=7)
         ax.tick_params(axis="y", labelsize=6)
     for ax in axes.flat[len(SHOWN):]:
@@ -205,9 +205,10 @@ def main(argv=None):
                 "shared": ("Arriving seeds that two arms share", lambda: shared_table(arms)),
                 "measures": ("What the hypothesis carries", lambda: measures_table(measured))}
     (opts.out / "account.md").write_text("\n".join(f"## {sections[p][0]}\n\n{sections[p][1]()}" for p in opts.parts))
-    if "measures" in opts.parts and any(measured.values()):
+    drawn = "measures" in opts.parts and any(measured.values())
+    if drawn:
         draw_measures(measured, opts.out / "hypothesis_measures.png")
-    print(f"account.md{' and hypothesis_measures.png' if any(measured.values()) else ''} in {opts.out}")
+    print(f"account.md{' and hypothesis_measures.png' if drawn else ''} in {opts.out}")
 
 
 if __name__ == "__main__":
