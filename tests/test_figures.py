@@ -96,6 +96,23 @@ def test_sweep_figures_fit_their_canvas_with_the_legend_outside_the_panels(envs,
         assert_readable(name, fig, dpi)
 
 
+
+def test_the_input_grid_figure_draws_the_six_arms_and_fits_its_canvas(tmp_path, figures):
+    arms = ["td3-plain", "td3-alh-a", "td3-plain-norm", "td3-alh-a-norm-m-raw", "td3-alh-a-norm",
+            "td3-plain-constant-h"]
+    for i, variant in enumerate(arms):
+        for seed in (1, 2):
+            write_run(tmp_path / "results", "HalfCheetah-v4", variant, seed, [i, 10 * i + seed, 20 * i],
+                      steps=(5000, 10000, 15000))
+    aggregate.main(["--results", str(tmp_path / "results"), "--out", str(tmp_path / "out")])
+    assert set(figures) == {"curves_td3.png", "curves_td3_inputs.png"}
+    fig, dpi = figures["curves_td3_inputs.png"]
+    labels = fig.legends[0].get_texts()
+    # ours: every arm; the authors': the two arms they ran (TD3 and ALH-a), dashed
+    assert {t.get_text() for t in labels} >= {f"{v} (2)" for v in arms}
+    assert sum(", authors (" in t.get_text() for t in labels) == 2
+    assert_readable("curves_td3_inputs.png", fig, dpi)
+
 def test_offline_figures_fit_their_canvas_with_the_legend_outside_the_panels(tmp_path, figures):
     results = write_curves(tmp_path / "results", {**CURVES, **ABLATED})
     for seed in (1, 2):  # the longest dataset id of the paper's grid, for its panel titles

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.mujoco.grid import INPUT_VARIANTS
 from experiments.shared.authors_runs import SOURCE, authors_task
 from experiments.shared.grids import ABLATION_SETTINGS
 from experiments.shared.runs import read_done, sweep_runs
@@ -209,6 +210,11 @@ def report(runs, out: Path, authors: dict | None = None, steps: list[int] | None
         if main_variants:
             plot_curves(runs, main_variants, out / f"curves_{agent}.png", f"{agent.upper()}: plain, ALH-g and ALH-a",
                         authors=authors)
+    input_variants = [v for v in INPUT_VARIANTS if v in variants]
+    if input_variants:  # the HalfCheetah grid's input controls, beside raw TD3 and ALH-a (docs/mujoco.md)
+        plot_curves(runs, [v for v in ("td3-plain", "td3-alh-a") if v in variants] + input_variants,
+                    out / "curves_td3_inputs.png", "TD3 and ALH-a: raw or standardised inputs, and a constant h",
+                    authors=authors)
     if authors:
         lines += authors_comparison_lines(runs, authors, steps)
     if times is not None:
