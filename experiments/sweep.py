@@ -69,6 +69,7 @@ import shutil
 from pathlib import Path
 
 from cleanrl_alh.plumbing.eval_csv import EVAL_CSV
+from cleanrl_alh.plumbing.obs_maps import OBS_NORMALIZATION
 from experiments.mujoco.grid import ONLINE_PRESETS, VARIANTS, build_jobs
 from experiments.offline.grid import OFFLINE_ABLATIONS, OFFLINE_METHODS, OFFLINE_PRESETS, build_offline_jobs
 from experiments.shared import runner
@@ -84,8 +85,12 @@ OFFLINE_ONLY = ("datasets", "methods", "ablations", "ablation_envs", "namespace"
 
 
 def collect_results(folder: Path) -> None:
-    """Keep the evaluation file at the top of the run folder, where aggregate.py reads it."""
-    shutil.copy(run_dir_inside(folder) / EVAL_CSV, folder / EVAL_CSV)
+    """Keep the evaluation file at the top of the run folder, where aggregate.py reads it, and --normalize-obs's
+    statistics beside it (the run's own input map, small enough to commit with its results)."""
+    run = run_dir_inside(folder)
+    shutil.copy(run / EVAL_CSV, folder / EVAL_CSV)
+    if (run / OBS_NORMALIZATION).is_file():
+        shutil.copy(run / OBS_NORMALIZATION, folder / OBS_NORMALIZATION)
 
 
 def run_on_ray(jobs, opts) -> list:

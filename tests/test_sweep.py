@@ -77,6 +77,19 @@ def test_tiny_sweep_on_the_local_backend(tmp_path):
         assert [line.split(",")[0] for line in lines] == ["step", "200", "400"]
 
 
+
+def test_collect_results_keeps_the_eval_file_and_the_normalisation_statistics_of_a_run(tmp_path):
+    for name, statistics in (("norm", '{"mean": [1.5], "std": [0.5]}'), ("raw", None)):
+        run = tmp_path / name / "runs" / f"MultiNormEnv-v0__td3-plain__1__{name}"
+        run.mkdir(parents=True)
+        (run / "eval.csv").write_text("step,mean,std\n200,1.0,0.0\n")
+        if statistics:
+            (run / "obs_normalization.json").write_text(statistics)
+        sweep.collect_results(tmp_path / name)
+        assert (tmp_path / name / "eval.csv").read_text() == "step,mean,std\n200,1.0,0.0\n"
+    assert json.loads((tmp_path / "norm" / "obs_normalization.json").read_text()) == {"mean": [1.5], "std": [0.5]}
+    assert not (tmp_path / "raw" / "obs_normalization.json").exists()
+
 def test_skip_finished_and_resume_unfinished_runs(tmp_path):
     opts_results = tmp_path / "grid"
     sweep.main([*TINY, "--variants", "td3-plain", "--results", str(opts_results), "--jobs", "1"])

@@ -19,6 +19,8 @@ import torch
 from cleanrl_alh.plumbing.files import write_json
 from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
 
+OBS_NORMALIZATION = "obs_normalization.json"  # --normalize-obs's statistics, in the run folder
+
 
 class BoundedObsScaling:
     """x -> (x - centre) / half_range on the observation dimensions whose Box has both bounds finite,
@@ -150,7 +152,7 @@ def fit_obs_normalization(normalization: ObsNormalization, replay_buffer: Replay
                           run_dir: str, say: Callable[[str], None] = print) -> np.ndarray:
     """--normalize-obs when training starts: fix the statistics to those of the buffer's states (the warm-up's),
     standardise the states already stored (obs and next_obs) in place, record the statistics in
-    ``run_dir``/obs_normalization.json and ``say`` so (and which dimensions did not vary); returns the current
+    ``run_dir``/OBS_NORMALIZATION and ``say`` so (and which dimensions did not vary); returns the current
     observations standardised (their first |s| columns: an ALH observation's h' stays as it is)."""
     rows, columns = replay_buffer.rows[: replay_buffer.size], replay_buffer.columns
     flat = normalization.fit(rows[:, columns["obs"]].cpu().numpy())
@@ -159,7 +161,7 @@ def fit_obs_normalization(normalization: ObsNormalization, replay_buffer: Replay
     obs = obs.copy()
     dim = len(normalization.centre)
     obs[:, :dim] = normalization.own(obs[:, :dim])  # the env already applied the inner map
-    path = os.path.join(run_dir, "obs_normalization.json")
+    path = os.path.join(run_dir, OBS_NORMALIZATION)
     write_json(path, {"step": replay_buffer.size, "mean": normalization.centre.tolist(),
                       "std": normalization.half_range.tolist(), "constant_dims": flat}, indent=1)
     line = f"--normalize-obs: the mean and std of {replay_buffer.size} warm-up states are fixed ({path})"
