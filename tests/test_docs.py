@@ -1,11 +1,14 @@
 """The pages (README.md and docs/*.md) against the repository: the README's test counts against what pytest
-collects, every relative link against the files (and headings) it points to, and no page speaks of how or when it
-was written."""
+collects, every relative link against the files (and headings) it points to, the MuJoCo page's per-seed rows against
+the runs' files, and no page speaks of how or when it was written."""
 
+import csv
+import json
 import re
 import subprocess
 import sys
 
+from experiments.mujoco.report import TABLE1_LABELS
 from tests.conftest import ROOT
 
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -73,3 +76,31 @@ def test_no_page_speaks_of_how_or_when_it_was_written():
         for match in words.finditer(text):
             found.append(f"{page.relative_to(ROOT)}:{text.count(chr(10), 0, match.start()) + 1}: {match.group(0)!r}")
     assert not found, "\n".join(found)
+
+
+def test_mujoco_per_seed_rows_are_the_runs_eval_csv_and_done_json_rounded_once():
+    """Each per-seed table of docs/mujoco.md ('| variant | seed | 50k | ... | wall (s) |') against the run folders of
+    the results its section's command names: every return is eval.csv's `mean` at that step rounded to an integer,
+    every wall time done.json's `wall_s`, marked resumed exactly where done.json says so."""
+    variants = {label: variant for variant, label in TABLE1_LABELS.items()}
+    header = re.compile(r"^\| variant \| seed \| (.*) \| wall \(s\) \|$", re.M)
+    wrong, tables, rows = [], 0, 0
+    for section in re.split(r"^## ", (ROOT / "docs" / "mujoco.md").read_text(), flags=re.M):
+        if not (match := header.search(section)):
+            continue
+        tables += 1
+        results = ROOT / "experiments" / "results" / re.search(r"--results experiments/results/(\S+)", section).group(1)
+        steps = [int(cell.removesuffix("k")) * 1000 for cell in match.group(1).split(" | ")]
+        body = section[match.end():].split("\n\n")[0]
+        for label, seed, rest in re.findall(r"^\| ([^|]+?) \| (\d+) \| (.*) \|$", body, re.M):
+            rows += 1
+            (run,) = results.glob(f"*__{variants[label]}__seed{seed}")
+            means = {int(r["step"]): float(r["mean"]) for r in csv.DictReader((run / "eval.csv").open())}
+            done = json.loads((run / "done.json").read_text())
+            *returns, wall = rest.split(" | ")
+            stated = [int(cell) for cell in returns] + [int(wall.split()[0]), "resumed" in wall]
+            actual = [round(means[step]) for step in steps] + [round(done["wall_s"]), done["resumed"]]
+            if stated != actual:
+                wrong.append(f"{run.name}: page {stated}, files {actual}")
+    assert tables >= 2 and rows >= 45, f"found {tables} per-seed tables with {rows} rows on docs/mujoco.md"
+    assert not wrong, "\n".join(wrong)
