@@ -2,13 +2,13 @@
 collects, every relative link against the files (and headings) it points to, the MuJoCo page's per-seed rows against
 the runs' files, and no page speaks of how or when it was written."""
 
-import csv
-import json
 import re
 import subprocess
 import sys
 
+from cleanrl_alh.plumbing.eval_csv import read_eval_csv
 from experiments.mujoco.report import TABLE1_LABELS
+from experiments.shared.runner import read_done
 from tests.conftest import ROOT
 
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -95,8 +95,8 @@ def test_mujoco_per_seed_rows_are_the_runs_eval_csv_and_done_json_rounded_once()
         for label, seed, rest in re.findall(r"^\| ([^|]+?) \| (\d+) \| (.*) \|$", body, re.M):
             rows += 1
             (run,) = results.glob(f"*__{variants[label]}__seed{seed}")
-            means = {int(r["step"]): float(r["mean"]) for r in csv.DictReader((run / "eval.csv").open())}
-            done = json.loads((run / "done.json").read_text())
+            means = dict(zip(*read_eval_csv(run / "eval.csv"), strict=True))
+            done = read_done(run)
             *returns, wall = rest.split(" | ")
             stated = [int(cell) for cell in returns] + [int(wall.split()[0]), "resumed" in wall]
             actual = [round(means[step]) for step in steps] + [round(done["wall_s"]), done["resumed"]]
