@@ -2,13 +2,18 @@
 collects, every relative link against the files (and headings) it points to, the MuJoCo page's per-seed rows against
 the runs' files, and no page speaks of how or when it was written."""
 
+import ast
 import re
 import subprocess
 import sys
 
 from cleanrl_alh.plumbing.eval_csv import read_eval_csv
-from experiments.mujoco.report import TABLE1_LABELS
+from experiments.authors_tables import ALH_PAIRS, PAPER_TASKS
+from experiments.mujoco.report import TABLE1_LABELS, p_value
+from experiments.shared.authors_runs import PAPER_STEPS, authors_task, mujoco_runs
 from experiments.shared.runner import read_done
+from experiments.shared.runs import sweep_curves
+from experiments.shared.stats import difference_test, holm_adjusted, values_at
 from tests.conftest import ROOT
 
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -103,4 +108,63 @@ def test_mujoco_per_seed_rows_are_the_runs_eval_csv_and_done_json_rounded_once()
             if stated != actual:
                 wrong.append(f"{run.name}: page {stated}, files {actual}")
     assert tables >= 2 and rows >= 45, f"found {tables} per-seed tables with {rows} rows on docs/mujoco.md"
+    assert not wrong, "\n".join(wrong)
+
+
+def test_mujoco_minus_td3_tables_are_the_runs_tests_with_holm_over_each_side():
+    """Each table of docs/mujoco.md that puts our grid beside the authors' runs ('ours: minus TD3 [95% Welch], p,
+    Holm over 6') against the runs: every mean ± std is the runs' at that step, every difference cell is
+    stats.difference_test on our runs (the results of the section's command) or on the authors' (same task), its
+    Holm p is holm_adjusted over its side's comparisons of the table (two significant digits), and it is bold
+    exactly where that is below 0.05. The p values typed into the page's Holm command are these, to four digits."""
+    variants = {label: variant for variant, label in TABLE1_LABELS.items()}
+    header = re.compile(r"^\| step \| variant \| ours: mean ± std \((\d+) seeds\) \| authors \((\d+) seeds\) "
+                        r"\| ours: minus TD3 \[95% Welch\], p, Holm over (\d+) \| authors: .*\|$", re.M)
+    authors = mujoco_runs()
+    page = (ROOT / "docs" / "mujoco.md").read_text()
+    wrong, typed, tables = [], {}, 0
+    for section in re.split(r"^## ", page, flags=re.M):
+        if not (match := header.search(section)):
+            continue
+        tables += 1
+        results = ROOT / "experiments" / "results" / re.search(r"--results experiments/results/(\S+)", section).group(1)
+        ((env, ours),) = sweep_curves(results).items()
+        sides = {"ours": ours, "authors": authors[authors_task(env, authors)]}
+        seeds = {"ours": int(match.group(1)), "authors": int(match.group(2))}
+        rows = re.findall(r"^\| (\d+)k \| ([^|]+?) \| ([^|]+) \| ([^|]+) \| ([^|]+) \| ([^|]+) \|$",
+                          section[match.end():].split("\n\n")[0], re.M)
+        for i, name in enumerate(sides):
+            runs, tests, cells = sides[name], [], []
+            for step, label, *stated in rows:
+                x = values_at(runs[variants[label]], int(step) * 1000)
+                if len(x) != seeds[name] or stated[i] != f"{x.mean():.1f} ± {x.std():.1f}":
+                    wrong.append(f"{env} {name} {label} {step}k: page {stated[i]}, runs {x.mean():.1f} ± {x.std():.1f} "
+                                 f"({len(x)} seeds)")
+                if label != "TD3":
+                    tests.append(difference_test(x, values_at(runs["td3-plain"], int(step) * 1000)))
+                    cells.append(f"{env} {name} {label} {step}k: {stated[2 + i]}")
+            if len(tests) != int(match.group(3)):
+                wrong.append(f"{env} {name}: {len(tests)} comparisons, the header says {match.group(3)}")
+            holm = holm_adjusted([t[3] for t in tests])
+            for (point, low, high, p), h, cell in zip(tests, holm, cells, strict=True):
+                text = f"{point:+.1f} [{low:.1f}, {high:.1f}], {p_value(p)}, Holm "
+                stated = cell.split(": ", 1)[1]
+                bold = stated.startswith("**") and stated.endswith("**")
+                body = stated.strip("*")
+                if not (body.startswith(text) and float(body.removeprefix(text)) == float(f"{h:.2g}")
+                        and bold == (h < 0.05)):
+                    wrong.append(f"{cell}; the runs give {text}{h:.2g}{' (bold)' if h < 0.05 else ''}")
+            typed[f"{env.split('-')[0]} {name}"] = [t[3] for t in tests]
+    for agent in ("td3", "ddpg"):
+        typed[f"authors 1M {agent.upper()}"] = [
+            difference_test(values_at(authors[env][f"{a}-{m}"], PAPER_STEPS),
+                            values_at(authors[env][f"{a}-plain"], PAPER_STEPS))[3]
+            for env in PAPER_TASKS for a, m in ALH_PAIRS if a == agent]
+    command = re.search(r"for k, p in (\{.*?\})\.items\(\)", page).group(1)
+    on_page = ast.literal_eval(command)
+    assert tables >= 2, f"found {tables} tables of ours beside the authors' on docs/mujoco.md"
+    assert set(on_page) == set(typed), f"the Holm command's families {sorted(on_page)}, the page's {sorted(typed)}"
+    for family, ps in typed.items():
+        if on_page[family] != [float(f"{p:.4g}") for p in ps]:
+            wrong.append(f"Holm command, {family}: typed {on_page[family]}, the runs give {[f'{p:.4g}' for p in ps]}")
     assert not wrong, "\n".join(wrong)

@@ -8,6 +8,7 @@ for the case study's arrival counts the Wilson interval and Fisher's exact tests
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 
@@ -125,6 +126,18 @@ def welch_interval(x: np.ndarray, y: np.ndarray, confidence: float = 0.95) -> tu
 PERMUTATION_LIMIT = 2_000_000  # splits enumerated exactly; beyond, a Monte Carlo estimate of as many
 
 
+@functools.lru_cache(maxsize=4)
+def all_splits(n: int, k: int) -> np.ndarray:
+    """Every way to choose k of n runs as one group, as a read-only boolean (comb(n, k), n) matrix. Cached: a page's
+    family tests the same group sizes many times, and enumerating the 184756 splits of 10 against 10 seeds takes
+    longer than the test itself."""
+    members = np.zeros((math.comb(n, k), n), dtype=bool)
+    for row, chosen in enumerate(itertools.combinations(range(n), k)):
+        members[row, list(chosen)] = True
+    members.flags.writeable = False
+    return members
+
+
 def permutation_p(x: np.ndarray, y: np.ndarray) -> float:
     """The two-sided p of the exact permutation test of a difference in means: the fraction of all ways to split the
     pooled runs into groups of len(x) and len(y) whose |difference of means| is at least the observed one. Exact at
@@ -134,12 +147,9 @@ def permutation_p(x: np.ndarray, y: np.ndarray) -> float:
     n, k = len(pooled), len(x)
     observed = abs(x.mean() - y.mean())
     if math.comb(n, k) <= PERMUTATION_LIMIT:
-        members = np.zeros((math.comb(n, k), n), dtype=bool)
-        for row, chosen in enumerate(itertools.combinations(range(n), k)):
-            members[row, list(chosen)] = True
+        members = all_splits(n, k)
     else:
-        rng = np.random.default_rng(0)
-        members = np.argsort(rng.random((PERMUTATION_LIMIT, n)), axis=1) < k
+        members = np.argsort(np.random.default_rng(0).random((PERMUTATION_LIMIT, n)), axis=1) < k
     sums = members @ pooled
     diffs = np.abs(sums / k - (pooled.sum() - sums) / (n - k))
     return float(np.mean(diffs >= observed - 1e-9 * max(1.0, observed)))
