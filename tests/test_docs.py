@@ -116,7 +116,8 @@ def test_mujoco_minus_td3_tables_are_the_runs_tests_with_holm_over_each_side():
     Holm over 6') against the runs: every mean ± std is the runs' at that step, every difference cell is
     stats.difference_test on our runs (the results of the section's command) or on the authors' (same task), its
     Holm p is holm_adjusted over its side's comparisons of the table (two significant digits), and it is bold
-    exactly where that is below 0.05. The p values typed into the page's Holm command are these, to four digits."""
+    exactly where that is below 0.05. The p values typed into the page's Holm command (and docs/authors_runs.md's, of
+    the authors' 1M runs) are these, to four digits."""
     variants = {label: variant for variant, label in TABLE1_LABELS.items()}
     header = re.compile(r"^\| step \| variant \| ours: mean ± std \((\d+) seeds\) \| authors \((\d+) seeds\) "
                         r"\| ours: minus TD3 \[95% Welch\], p, Holm over (\d+) \| authors: .*\|$", re.M)
@@ -164,6 +165,9 @@ def test_mujoco_minus_td3_tables_are_the_runs_tests_with_holm_over_each_side():
     on_page = ast.literal_eval(command)
     assert tables >= 2, f"found {tables} tables of ours beside the authors' on docs/mujoco.md"
     assert set(on_page) == set(typed), f"the Holm command's families {sorted(on_page)}, the page's {sorted(typed)}"
+    td3, ddpg = re.findall(r"h\((\[[^\]]*\])\)", (ROOT / "docs" / "authors_runs.md").read_text())
+    on_page |= {"authors_runs.md, 1M TD3": ast.literal_eval(td3), "authors_runs.md, 1M DDPG": ast.literal_eval(ddpg)}
+    typed |= {"authors_runs.md, 1M TD3": typed["authors 1M TD3"], "authors_runs.md, 1M DDPG": typed["authors 1M DDPG"]}
     for family, ps in typed.items():
         if on_page[family] != [float(f"{p:.4g}") for p in ps]:
             wrong.append(f"Holm command, {family}: typed {on_page[family]}, the runs give {[f'{p:.4g}' for p in ps]}")
