@@ -1,6 +1,7 @@
 """The pages (README.md and docs/*.md) against the repository: the README's test counts against what pytest
-collects, every relative link against the files (and headings) it points to, the MuJoCo page's per-seed rows against
-the runs' files, and no page speaks of how or when it was written."""
+collects, every relative link against the files (and headings) it points to, the MuJoCo page's per-seed rows and
+difference tables against the runs' files, the p and Holm p the pages type into their Holm commands, and no page
+speaks of how or when it was written."""
 
 import ast
 import re
@@ -13,7 +14,7 @@ from experiments.mujoco.report import TABLE1_LABELS, p_value
 from experiments.shared.authors_runs import PAPER_STEPS, authors_task, mujoco_runs
 from experiments.shared.runner import read_done
 from experiments.shared.runs import sweep_curves
-from experiments.shared.stats import difference_test, holm_adjusted, values_at
+from experiments.shared.stats import difference_test, fisher_one_sided, fisher_two_sided, holm_adjusted, values_at
 from tests.conftest import ROOT
 
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -171,4 +172,57 @@ def test_mujoco_minus_td3_tables_are_the_runs_tests_with_holm_over_each_side():
     for family, ps in typed.items():
         if on_page[family] != [float(f"{p:.4g}") for p in ps]:
             wrong.append(f"Holm command, {family}: typed {on_page[family]}, the runs give {[f'{p:.4g}' for p in ps]}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_case_study_fisher_p_and_holm_follow_from_the_pages_arrival_counts():
+    """docs/case_study.md's family tables against their counts: the input-scale table's p against TD3 and family
+    P's p and Holm-adjusted p (bold exactly where below 0.05) are stats' Fisher exact tests of the arrivals they
+    list, and the p typed into the page's Holm command (families E, S, P and the fixed-h_0 comparison) are those
+    tests, to four digits."""
+    page = (ROOT / "docs" / "case_study.md").read_text()
+    sections = {s.split("\n", 1)[0]: s for s in re.split(r"^## ", page, flags=re.M)}
+
+    def agrees(text: str, p: float) -> bool:  # the page rounds a p to three decimals, or to two digits when small
+        value = float(text.strip("*"))
+        return value in (round(p, 3), float(f"{p:.2g}"))
+
+    def count(cell: str) -> tuple[int, int]:
+        k, n = cell.strip("*").split()[0].split("/")
+        return int(k), int(n)
+
+    wrong = []
+    table = sections["Input scale"].split("| agent | input | arrived by 50k | rate [95% Wilson] | p vs TD3", 1)[1]
+    scale = re.findall(r"^\| (TD3|ALH-g|ALH-a) \| (raw|scaled) \| ([^|]+) \| [^|]+ \| ([^|]+) \|",
+                       table.split("\n\n")[0], re.M)
+    arrived = {(agent, where): count(cell) for agent, where, cell, _ in scale}
+    for agent, where, _, p_cell in scale:
+        if agent != "TD3":
+            one, two = p_cell.strip().rstrip(")").split(" (")
+            td3 = arrived["TD3", where]
+            if not (agrees(one, fisher_one_sided(*arrived[agent, where], *td3))
+                    and agrees(two, fisher_two_sided(*arrived[agent, where], *td3))):
+                wrong.append(f"input scale, {agent} {where}: page {p_cell.strip()}")
+    raw_g, raw_a, raw_td3 = arrived["ALH-g", "raw"], arrived["ALH-a", "raw"], arrived["TD3", "raw"]
+    scaled_g, scaled_a, scaled_td3 = arrived["ALH-g", "scaled"], arrived["ALH-a", "scaled"], arrived["TD3", "scaled"]
+    family_s = [fisher_one_sided(*raw_g, *raw_td3), fisher_one_sided(*raw_a, *raw_td3),
+                fisher_two_sided(*scaled_g, *scaled_td3), fisher_two_sided(*scaled_a, *scaled_td3),
+                fisher_one_sided(*scaled_td3, *raw_td3), fisher_two_sided(*scaled_g, *raw_g),
+                fisher_two_sided(*scaled_a, *raw_a), fisher_one_sided(*scaled_td3, *raw_g),
+                fisher_one_sided(*scaled_td3, *raw_a)]
+    planned = re.findall(r"^\| ([^|]+) \| ([^|]+) \| [^|]+ \| (\d+/\d+) \| (\d+/\d+) \| ([^|]+) \| ([^|]+) \|$",
+                         sections["What decides it: the hypothesis model's input, and the hypothesis' content"], re.M)
+    family_p = [fisher_two_sided(*count(a), *count(b)) for *_, a, b, _, _ in planned]
+    for (agent, against, _, _, p_cell, holm_cell), p, h in zip(planned, family_p, holm_adjusted(family_p), strict=True):
+        if not (agrees(p_cell, p) and agrees(holm_cell, h) and holm_cell.startswith("**") == (h < 0.05)):
+            wrong.append(f"family P, {agent} against {against}: page {p_cell.strip()} and {holm_cell.strip()}, the "
+                         f"counts give {p:.3g} and {h:.2g}{' (bold)' if h < 0.05 else ''}")
+    fixed = [fisher_two_sided(*map(int, re.search(r"print\(f\((\d+), (\d+), (\d+), (\d+)\)\)", page).groups()))]
+    typed = ast.literal_eval(re.search(r"for k, p in (\{.*?\})\.items\(\)", page).group(1))
+    expected = {"E": family_s[:2], "S": family_s, "P": family_p, "h_0 fixed": fixed}
+    assert len(scale) == 6 and len(planned) == 13, f"{len(scale)} input-scale rows and {len(planned)} of family P"
+    assert set(typed) == set(expected), f"the Holm command's families {sorted(typed)}"
+    for family, ps in expected.items():
+        if typed[family] != [float(f"{p:.4g}") for p in ps]:
+            wrong.append(f"Holm command, {family}: typed {typed[family]}, the counts give {[f'{p:.4g}' for p in ps]}")
     assert not wrong, "\n".join(wrong)
