@@ -112,6 +112,20 @@ def test_mujoco_per_seed_rows_are_the_runs_eval_csv_and_done_json_rounded_once()
     assert not wrong, "\n".join(wrong)
 
 
+def family_mismatches(cells: list[str], tests: list[tuple]) -> list[str]:
+    """The cells ('what: +d [lo, hi], p x, Holm y', bold where it holds) of one family that do not state their test
+    of stats.difference_test with its Holm-adjusted p over ``tests`` (two significant digits)."""
+    wrong = []
+    for (point, low, high, p), h, cell in zip(tests, holm_adjusted([t[3] for t in tests]), cells, strict=True):
+        text = f"{point:+.1f} [{low:.1f}, {high:.1f}], {p_value(p)}, Holm "
+        stated = cell.split(": ", 1)[1]
+        bold = stated.startswith("**") and stated.endswith("**")
+        body = stated.strip("*")
+        if not (body.startswith(text) and float(body.removeprefix(text)) == float(f"{h:.2g}") and bold == (h < 0.05)):
+            wrong.append(f"{cell}; the runs give {text}{h:.2g}{' (bold)' if h < 0.05 else ''}")
+    return wrong
+
+
 def test_mujoco_minus_td3_tables_are_the_runs_tests_with_holm_over_each_side():
     """Each table of docs/mujoco.md that puts our grid beside the authors' runs ('ours: minus TD3 [95% Welch], p,
     Holm over 6') against the runs: every mean ± std is the runs' at that step, every difference cell is
@@ -147,15 +161,7 @@ def test_mujoco_minus_td3_tables_are_the_runs_tests_with_holm_over_each_side():
                     cells.append(f"{env} {name} {label} {step}k: {stated[2 + i]}")
             if len(tests) != int(match.group(3)):
                 wrong.append(f"{env} {name}: {len(tests)} comparisons, the header says {match.group(3)}")
-            holm = holm_adjusted([t[3] for t in tests])
-            for (point, low, high, p), h, cell in zip(tests, holm, cells, strict=True):
-                text = f"{point:+.1f} [{low:.1f}, {high:.1f}], {p_value(p)}, Holm "
-                stated = cell.split(": ", 1)[1]
-                bold = stated.startswith("**") and stated.endswith("**")
-                body = stated.strip("*")
-                if not (body.startswith(text) and float(body.removeprefix(text)) == float(f"{h:.2g}")
-                        and bold == (h < 0.05)):
-                    wrong.append(f"{cell}; the runs give {text}{h:.2g}{' (bold)' if h < 0.05 else ''}")
+            wrong += family_mismatches(cells, tests)
             typed[f"{env.split('-')[0]} {name}"] = [t[3] for t in tests]
     for agent in ("td3", "ddpg"):
         typed[f"authors 1M {agent.upper()}"] = [
@@ -172,6 +178,25 @@ def test_mujoco_minus_td3_tables_are_the_runs_tests_with_holm_over_each_side():
     for family, ps in typed.items():
         if on_page[family] != [float(f"{p:.4g}") for p in ps]:
             wrong.append(f"Holm command, {family}: typed {on_page[family]}, the runs give {[f'{p:.4g}' for p in ps]}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_sac_minus_plain_table_is_the_runs_tests_with_holm_over_three():
+    """docs/sac.md's HalfCheetah table ('ALH-a minus plain [95% Welch], p, Holm over 3') against the runs of its
+    section's command: each mean ± std, each difference with its test, and Holm over the table's comparisons."""
+    section = (ROOT / "docs" / "sac.md").read_text().split("### HalfCheetah-v4, 3 seeds x 50k", 1)[1].split("\n### ")[0]
+    results = ROOT / "experiments" / "results" / re.search(r"--results experiments/results/(\S+)", section).group(1)
+    ((env, runs),) = sweep_curves(results).items()
+    rows = re.findall(r"^\| (\d+)k \| ([^|]+) \| ([^|]+) \| ([^|]+) \|$", section, re.M)
+    wrong, tests, cells = [], [], []
+    for step, plain, alh, cell in rows:
+        x, y = (values_at(runs[v], int(step) * 1000) for v in ("sac-alh-a", "sac-plain"))
+        if [plain.strip(), alh.strip()] != [f"{v.mean():.1f} ± {v.std():.1f}" for v in (y, x)]:
+            wrong.append(f"{env} {step}k: page {plain.strip()} and {alh.strip()}")
+        tests.append(difference_test(x, y))
+        cells.append(f"{env} {step}k: {cell.strip()}")
+    assert len(rows) == 3, f"found {len(rows)} rows in docs/sac.md's HalfCheetah table"
+    wrong += family_mismatches(cells, tests)
     assert not wrong, "\n".join(wrong)
 
 
