@@ -181,10 +181,13 @@ def test_mujoco_minus_td3_tables_are_the_runs_tests_with_holm_over_each_side():
     assert not wrong, "\n".join(wrong)
 
 
-def test_sac_minus_plain_table_is_the_runs_tests_with_holm_over_three():
-    """docs/sac.md's HalfCheetah table ('ALH-a minus plain [95% Welch], p, Holm over 3') against the runs of its
-    section's command: each mean ± std, each difference with its test, and Holm over the table's comparisons."""
-    section = (ROOT / "docs" / "sac.md").read_text().split("### HalfCheetah-v4, 3 seeds x 50k", 1)[1].split("\n### ")[0]
+def test_sac_halfcheetah_table_and_holm_command_are_the_runs_tests():
+    """docs/sac.md against its runs and counts: the HalfCheetah table ('ALH-a minus plain [95% Welch], p, Holm over
+    3', the runs of its section's command) in each mean ± std, each difference with its test and Holm over the
+    table's comparisons; and the p typed into the page's Holm command are those tests and the case-study family's
+    five Fisher tests of the arrivals its table lists, to four digits."""
+    page = (ROOT / "docs" / "sac.md").read_text()
+    section = page.split("### HalfCheetah-v4, 3 seeds x 50k", 1)[1].split("\n### ")[0]
     results = ROOT / "experiments" / "results" / re.search(r"--results experiments/results/(\S+)", section).group(1)
     ((env, runs),) = sweep_curves(results).items()
     rows = re.findall(r"^\| (\d+)k \| ([^|]+) \| ([^|]+) \| ([^|]+) \|$", section, re.M)
@@ -197,6 +200,16 @@ def test_sac_minus_plain_table_is_the_runs_tests_with_holm_over_three():
         cells.append(f"{env} {step}k: {cell.strip()}")
     assert len(rows) == 3, f"found {len(rows)} rows in docs/sac.md's HalfCheetah table"
     wrong += family_mismatches(cells, tests)
+    arrived = {(agent, where): tuple(map(int, cell.split("/")))
+               for agent, where, cell in re.findall(r"^\| (TD3|SAC[^|]*?) \| (raw|scaled) \| \**(\d+/\d+)", page, re.M)}
+    sac, td3 = arrived["SAC", "scaled"], arrived["TD3", "scaled"]
+    case_study = [fisher_one_sided(*sac, *arrived["SAC", "raw"]), fisher_one_sided(*td3, *arrived["TD3", "raw"]),
+                  fisher_two_sided(*sac, *td3), fisher_two_sided(*arrived["SAC ALH-g", "scaled"], *sac),
+                  fisher_two_sided(*arrived["SAC ALH-a", "scaled"], *sac)]
+    typed = [ast.literal_eval(family) for family in re.findall(r"h\((\[[^\]]*\])\)", page)]
+    expected = [[float(f"{p:.4g}") for p in family] for family in (case_study, [t[3] for t in tests])]
+    if typed != expected:
+        wrong.append(f"Holm command: typed {typed}, the counts and runs give {expected}")
     assert not wrong, "\n".join(wrong)
 
 
