@@ -4,6 +4,7 @@ difference tables against the runs' files, the p and Holm p the pages type into 
 speaks of how or when it was written."""
 
 import ast
+import json
 import re
 import subprocess
 import sys
@@ -263,4 +264,24 @@ def test_case_study_fisher_p_and_holm_follow_from_the_pages_arrival_counts():
     for family, ps in expected.items():
         if typed[family] != [float(f"{p:.4g}") for p in ps]:
             wrong.append(f"Holm command, {family}: typed {typed[family]}, the counts give {[f'{p:.4g}' for p in ps]}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_every_finished_run_of_the_mujoco_input_grid_is_on_the_revision_its_section_names():
+    """docs/mujoco.md's HalfCheetah input grid keeps one code revision: every finished run of its results folder
+    (done.json) ran every part (parts.json, one entry per invocation, and done.json's own provenance) on a clean
+    tree at the commit its section's worktree command names, and reached the grid's 150k steps."""
+    section = (ROOT / "docs" / "mujoco.md").read_text().split("## HalfCheetah-v4 beside a TD3 with standardised", 1)[1]
+    section = section.split("\n## ")[0]
+    revision = re.search(r"git worktree add --detach \S+ ([0-9a-f]{7,40})", section).group(1)
+    results = ROOT / "experiments" / "results" / re.search(r"--results experiments/results/(\S+)", section).group(1)
+    finished = [run for run in sorted(results.iterdir()) if (run / "done.json").is_file()]
+    wrong = []
+    for run in finished:
+        done = read_done(run)
+        parts = [done["provenance"], *json.loads((run / "parts.json").read_text()), *done.get("parts", [])]
+        steps, _ = read_eval_csv(run / "eval.csv")
+        if any(not (p["commit"].startswith(revision) and p["clean"]) for p in parts) or steps[-1] != 150_000:
+            wrong.append(f"{run.name}: parts {[(p['commit'][:7], p['clean']) for p in parts]}, last step {steps[-1]}")
+    assert len(finished) >= 18, f"{len(finished)} finished runs in {results}"
     assert not wrong, "\n".join(wrong)
