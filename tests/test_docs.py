@@ -215,10 +215,10 @@ def test_sac_halfcheetah_table_and_holm_command_are_the_runs_tests():
 
 
 def test_case_study_fisher_p_and_holm_follow_from_the_pages_arrival_counts():
-    """docs/case_study.md's family tables against their counts: the input-scale table's p against TD3 and family
-    P's p and Holm-adjusted p (bold exactly where below 0.05) are stats' Fisher exact tests of the arrivals they
-    list, and the p typed into the page's Holm command (families E, S, P and the fixed-h_0 comparison) are those
-    tests, to four digits."""
+    """docs/case_study.md's family tables against their counts: the input-scale table's p against TD3 and families
+    P's and W's p and Holm-adjusted p (bold exactly where below 0.05) are stats' Fisher exact tests of the arrivals
+    they list, family W's rows are those of the account.md it cites, and the p typed into the page's Holm command
+    (families E, S, P and the fixed-h_0 comparison) are those tests, to four digits."""
     page = (ROOT / "docs" / "case_study.md").read_text()
     sections = {s.split("\n", 1)[0]: s for s in re.split(r"^## ", page, flags=re.M)}
 
@@ -256,10 +256,25 @@ def test_case_study_fisher_p_and_holm_follow_from_the_pages_arrival_counts():
         if not (agrees(p_cell, p) and agrees(holm_cell, h) and holm_cell.startswith("**") == (h < 0.05)):
             wrong.append(f"family P, {agent} against {against}: page {p_cell.strip()} and {holm_cell.strip()}, the "
                          f"counts give {p:.3g} and {h:.2g}{' (bold)' if h < 0.05 else ''}")
+    width = sections["What the hypothesis carries, a plain agent given ALH's input width, and the best arm on fresh "
+                     "seeds"].split("### Family W: the outcome", 1)[1]
+    family_w = re.findall(r"^\| W\d \| [^|]+ \| [^|]+ \| (\d+/\d+) [^|]+ \| (\d+/\d+) [^|]+ \| ([^|]+) \| ([^|]+) \|$",
+                          width, re.M)
+    w_ps = [fisher_two_sided(*count(a), *count(b)) for a, b, _, _ in family_w]
+    for (a, b, p_cell, holm_cell), p, h in zip(family_w, w_ps, holm_adjusted(w_ps), strict=True):
+        if not (agrees(p_cell, p) and agrees(holm_cell, h) and holm_cell.strip().startswith("**") == (h < 0.05)):
+            wrong.append(f"family W, {a} against {b}: page {p_cell.strip()} and {holm_cell.strip()}")
+    account = (ROOT / re.search(r"\(\.\./(experiments/results/\S+/account\.md)\)", width).group(1)).read_text()
+    from_account = re.findall(r"^\|(?: [^|]+ \|){3} (\d+/\d+) [^|]+ \| (\d+/\d+) [^|]+ \| ([^|]+) \| ([^|]+) \|$",
+                              account.split("## Family W", 1)[1].split("\n## ")[0], re.M)
+    if [(a, b, p.strip(), h.strip().strip("*")) for a, b, p, h in family_w] != [
+            (a, b, p.strip(), h.strip()) for a, b, p, h in from_account]:
+        wrong.append(f"family W: the page's rows {family_w}, account.md's {from_account}")
     fixed = [fisher_two_sided(*map(int, re.search(r"print\(f\((\d+), (\d+), (\d+), (\d+)\)\)", page).groups()))]
     typed = ast.literal_eval(re.search(r"for k, p in (\{.*?\})\.items\(\)", page).group(1))
     expected = {"E": family_s[:2], "S": family_s, "P": family_p, "h_0 fixed": fixed}
-    assert len(scale) == 6 and len(planned) == 13, f"{len(scale)} input-scale rows and {len(planned)} of family P"
+    assert (len(scale), len(planned), len(family_w)) == (6, 13, 6), (
+        f"{len(scale)} input-scale rows, {len(planned)} of family P, {len(family_w)} of family W")
     assert set(typed) == set(expected), f"the Holm command's families {sorted(typed)}"
     for family, ps in expected.items():
         if typed[family] != [float(f"{p:.4g}") for p in ps]:
