@@ -44,6 +44,7 @@ from experiments.authors_tables import AUTHORS_PAGE, authors_report
 from experiments.mujoco import report as online_report
 from experiments.offline import report as offline_report
 from experiments.shared.authors_runs import mujoco_runs, offline_runs
+from experiments.shared.outputs import write_report
 from experiments.shared.runs import sweep_curves, value_column
 
 
@@ -65,7 +66,7 @@ def main(argv=None):
     if opts.authors:
         text = authors_report()
         if opts.out:
-            opts.out.write_text(text)
+            write_report(opts.out, text)
         print(text)
         return
     if opts.results is None:
@@ -75,13 +76,12 @@ def main(argv=None):
     if not runs:
         raise SystemExit(f"aggregate.py: error: no finished runs in {opts.results}; run experiments/sweep.py first")
     out = opts.out or opts.results / "aggregate"
-    out.mkdir(parents=True, exist_ok=True)
     if offline_report.is_offline(runs, column):
         text = offline_report.report(runs, out, column == SCORE, offline_runs() if opts.beside_authors else None)
     else:
         text = online_report.report(runs, out, mujoco_runs() if opts.beside_authors else None, opts.compare_at,
                                     online_report.run_times(opts.results))
-    (out / "results.md").write_text(text)
+    write_report(out / "results.md", text)
     print(text)
     print(f"written to {out}")
 

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from envs import value_curve
+from experiments import compare_reruns
 from experiments.case_study import figures as case_study_figures
 from experiments.case_study import plot as plot_case_study
 from experiments.case_study import report as case_study_report
@@ -422,6 +423,11 @@ def test_every_figure_is_written_and_modest_in_size(fake_results, tmp_path):
 def test_plotting_without_results_is_a_clear_error(tmp_path):
     with pytest.raises(SystemExit, match="no finished runs"):
         plot_case_study.main(["--results", str(tmp_path)])
+    with pytest.raises(SystemExit, match="there is no results folder at .*missing"):
+        plot_case_study.main(["--results", str(tmp_path / "missing")])
+    assert not (tmp_path / "missing").exists() and not (tmp_path / "figures").exists()
+    with pytest.raises(SystemExit, match="there is no results folder at .*missing"):
+        compare_reruns.main(["--original", str(tmp_path / "missing"), "--rerun", str(tmp_path)])
 
 
 def test_sac_agents_run_sac_alh_and_the_td3_argv_is_unchanged(tmp_path):

@@ -3,6 +3,7 @@ seeds, the arriving seeds two arms share, and the hypothesis measures' table and
 
 import json
 
+import pytest
 from scipy import stats
 
 from experiments.case_study import account
@@ -61,3 +62,9 @@ def test_measures_table_and_figure(tmp_path):
     assert (tmp_path / "out" / "hypothesis_measures.png").stat().st_size > 1000
     account.main(["--results-root", str(root), "--out", str(tmp_path / "only"), "--parts", "measures"])
     assert (tmp_path / "only" / "account.md").read_text().startswith("## What the hypothesis carries")
+
+
+def test_a_results_root_that_is_not_there_is_one_sentence(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        account.main(["--results-root", str(tmp_path / "missing"), "--out", str(tmp_path / "out")])
+    assert "there is no folder at" in capsys.readouterr().err and not (tmp_path / "out").exists()

@@ -1,6 +1,6 @@
 """An output that cannot be written is one sentence naming the path and the cause, in every script: a run folder that
-cannot be made, checked before any training; a result file, checkpoint or model file whose write fails; and a failed
-write never costs the file that was there before."""
+cannot be made, checked before any training; a result file, checkpoint or model file whose write fails; an
+experiment command's report that cannot be written; and a failed write never costs the file that was there before."""
 
 import errno
 import os
@@ -13,6 +13,9 @@ import torch
 from cleanrl_alh.plumbing import files
 from cleanrl_alh.plumbing.errors import OutputError
 from cleanrl_alh.plumbing.files import save_atomically
+from experiments.case_study import account
+from experiments.mujoco import family_h
+from experiments.shared.outputs import write_report
 from tests.conftest import ROOT, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -29,7 +32,8 @@ def test_a_run_folder_that_cannot_be_made_is_refused_before_training(script, tmp
         script.main(script.Args(**TINY, runs_dir=str(blocker / "runs")))
     message = str(error.value)
     assert message.startswith(f"cannot write into the run folder '{blocker / 'runs'}{os.sep}")
-    assert "Not a directory" in message and "pick another --runs-dir" in message and "\n" not in message
+    assert "(a file stands where the folder should be)" in message and "pick another --runs-dir" in message
+    assert "\n" not in message
     assert not trained
 
 
@@ -81,3 +85,24 @@ def test_result_files_that_cannot_be_written_are_one_sentence(tmp_path, monkeypa
     with pytest.raises(OutputError, match=r"^cannot write .*x.npz' \(a file stands where the folder should be\); "
                                           r"check that its folder can be written\.$"):
         save_atomically(b"", str(path / "x.npz"))  # a folder that is a file
+
+
+def test_a_report_that_cannot_be_written_is_one_sentence_and_keeps_the_one_before(tmp_path, monkeypatch):
+    """The experiment commands' reports go through outputs.write_report: an --out under a file, or a write that
+    fails, ends the command in one sentence, and the report written before stays as it was."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    results = tmp_path / "results"
+    results.mkdir()
+    with pytest.raises(SystemExit, match=r"^error: cannot write '.*a_file/h.md' \(a file stands where the folder "
+                                         r"should be\); check that its folder can be written\.$"):
+        family_h.main(["--results", str(results), "--out", str(blocker / "h.md")])
+    with pytest.raises(SystemExit, match=r"^error: cannot write '.*a_file/out/account.md' \(a file stands"):
+        account.main(["--results-root", str(results), "--out", str(blocker / "out"), "--parts", "w"])
+    page = tmp_path / "h.md"
+    family_h.main(["--results", str(results), "--out", str(page)])
+    before = page.read_text()
+    monkeypatch.setattr(files.os, "replace", full_disk)
+    with pytest.raises(SystemExit, match=r"No space left on device\); the file that was there before, if any, is kept"):
+        write_report(page, "after")
+    assert page.read_text() == before and sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "h.md", "results"]

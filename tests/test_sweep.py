@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from experiments import aggregate, sweep
+from experiments.mujoco import family_h
 from experiments.mujoco import grid as mujoco_grid
 from experiments.mujoco import report as online_report
 from experiments.shared import runner, stats
@@ -224,6 +225,10 @@ def test_per_seed_table_and_comparison_steps(synthetic):
 def test_aggregate_without_results_is_a_clear_error(tmp_path):
     with pytest.raises(SystemExit, match="no finished runs"):
         aggregate.main(["--results", str(tmp_path)])
+    with pytest.raises(SystemExit, match="there is no results folder at .*missing; give the folder"):
+        aggregate.main(["--results", str(tmp_path / "missing")])
+    with pytest.raises(SystemExit, match="there is no results folder at .*missing"):
+        family_h.main(["--results", str(tmp_path / "missing")])
 
 
 def test_a_run_that_another_command_is_running_is_left_to_it(tmp_path):

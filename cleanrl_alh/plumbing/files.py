@@ -16,7 +16,7 @@ STOPPED = "stopped.json"  # in a run folder: the run stopped on a non-finite los
 
 
 def _cause(error: OSError) -> str:
-    if isinstance(error, FileExistsError):  # makedirs of a folder whose name a file holds
+    if isinstance(error, (FileExistsError, NotADirectoryError)):  # a file holds the name of the folder or one above
         return "a file stands where the folder should be"
     return error.strerror or type(error).__name__
 

@@ -25,6 +25,7 @@ import numpy as np
 from experiments.case_study.measures import MEASURES
 from experiments.case_study.runs import LABELS, arrival_step, complete, load_results
 from experiments.shared.figures import CASE_STUDY, panel_grid, plt, save_png
+from experiments.shared.outputs import write_report
 from experiments.shared.runner import ROOT
 from experiments.shared.stats import fisher_one_sided, fisher_two_sided, holm_table, p_text, wilson_interval
 
@@ -197,14 +198,16 @@ def main(argv=None):
     parser.add_argument("--parts", nargs="+", choices=PARTS, default=list(PARTS),
                         help="the sections to write (default: all); 'measures' alone reads no arrival")
     opts = parser.parse_args(argv)
+    if not opts.results_root.is_dir():  # an arm's folder may be missing while its grid runs, the root may not
+        parser.error(f"there is no folder at {opts.results_root}; give the folder that holds the case study's results "
+                     "folders (experiments/results)")
     arms = {name: runs_of(opts.results_root, folder, agent) for name, (folder, agent) in ARMS.items()}
     measured = {key: measures_of(opts.results_root, *key) for key in MEASURED}
-    opts.out.mkdir(parents=True, exist_ok=True)
     sections = {"w": ("Family W: a plain agent given ALH's input width", lambda: family_w_table(arms)),
                 "c": ("Test C: the best arm on fresh seeds", lambda: confirmation_table(opts.results_root, arms)),
                 "shared": ("Arriving seeds that two arms share", lambda: shared_table(arms)),
                 "measures": ("What the hypothesis carries", lambda: measures_table(measured))}
-    (opts.out / "account.md").write_text("\n".join(f"## {sections[p][0]}\n\n{sections[p][1]()}" for p in opts.parts))
+    write_report(opts.out / "account.md", "\n".join(f"## {sections[p][0]}\n\n{sections[p][1]()}" for p in opts.parts))
     drawn = "measures" in opts.parts and any(measured.values())
     if drawn:
         draw_measures(measured, opts.out / "hypothesis_measures.png")

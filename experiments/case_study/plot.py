@@ -35,6 +35,7 @@ from experiments.case_study.report import results_markdown
 from experiments.case_study.run import AGENTS, DEFAULT_RESULTS, SCHEMES
 from experiments.case_study.runs import budget, load_results
 from experiments.shared.authors_runs import case_study_runs
+from experiments.shared.outputs import write_report
 
 
 def main(argv=None):
@@ -54,8 +55,6 @@ def main(argv=None):
     parser.add_argument("--authors", action=argparse.BooleanOptionalAction, default=True,
                         help="put the authors' published runs beside ours (experiments/reference/authors)")
     opts = parser.parse_args(argv)
-    out = opts.out or opts.results[0] / "figures"
-    out.mkdir(parents=True, exist_ok=True)
     runs = {}
     for folder in opts.results:
         loaded = load_results(folder)
@@ -78,8 +77,9 @@ def main(argv=None):
     if not any(step in r["values"] for group in runs.values() for r in group):
         raise SystemExit(f"plot_case_study.py: error: no run has a value curve at step {step}; runs made with "
                          "--save-value-curves have one at every evaluation, older runs only at their last step")
+    out = opts.out or opts.results[0] / "figures"
     draw_figures(runs, out, step, authors)
-    (out / "results.md").write_text(results_markdown(runs, authors))
+    write_report(out / "results.md", results_markdown(runs, authors))
     print(f"figures and results.md written to {out}")
 
 

@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 from experiments.mujoco.report import TABLE1_LABELS
+from experiments.shared.outputs import write_report
 from experiments.shared.runs import sweep_curves
 from experiments.shared.stats import difference_test, holm_table, values_at
 
@@ -57,7 +58,7 @@ def main(argv=None):
     if opts.out is None:
         print(table, end="")
     else:
-        opts.out.write_text(table)
+        write_report(opts.out, table)
 
 
 if __name__ == "__main__":

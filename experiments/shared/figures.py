@@ -17,6 +17,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.ticker import EngFormatter, FuncFormatter  # noqa: E402
 from PIL import Image  # noqa: E402  (a dependency of matplotlib)
 
+from experiments.shared.outputs import write_report  # noqa: E402
+
 
 @dataclass(frozen=True)
 class Style:
@@ -35,15 +37,15 @@ CASE_STUDY = Style(dpi=100, width=9.0, palette=True)
 
 
 def save_png(fig, path: Path, style: Style) -> None:
-    """Write ``fig`` to ``path`` as a PNG at the style's dpi, then close it."""
-    if not style.palette:
-        fig.savefig(path, dpi=style.dpi)
-        plt.close(fig)
-        return
+    """Write ``fig`` to ``path`` as a PNG at the style's dpi (atomically: outputs.write_report), then close it."""
     buffer = BytesIO()
     fig.savefig(buffer, format="png", dpi=style.dpi)
     plt.close(fig)
-    Image.open(buffer).convert("RGB").quantize(256).save(path, optimize=True)
+    if style.palette:
+        quantized = BytesIO()
+        Image.open(buffer).convert("RGB").quantize(256).save(quantized, format="png", optimize=True)
+        buffer = quantized
+    write_report(path, buffer.getvalue())
 
 
 def panel_grid(panels: int, max_columns: int = 3) -> tuple[int, int]:

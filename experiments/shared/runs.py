@@ -28,6 +28,9 @@ FOLDER = re.compile(r"^(?P<a>[^_]+(?:_[^_]+)*?)__(?P<b>[\w-]+)__seed(?P<seed>\d+
 
 def finished_runs(results: Path) -> list[tuple[Path, str, str, int]]:
     """(folder, the two parts of its name, seed) of every finished run folder of ``results``, by name."""
+    if not results.is_dir():
+        raise SystemExit(f"error: there is no results folder at {results}; give the folder that experiments.sweep or "
+                         "experiments.case_study.run wrote its runs into")
     found = []
     for folder in sorted(results.iterdir()):
         match = FOLDER.match(folder.name)
