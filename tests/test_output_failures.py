@@ -1,6 +1,7 @@
 """An output that cannot be written is one sentence naming the path and the cause, in every script: a run folder that
 cannot be made, checked before any training; a result file, checkpoint or model file whose write fails; an
-experiment command's report that cannot be written; and a failed write never costs the file that was there before."""
+experiment command's report, or a grid's results folder, that cannot be written; and a failed write never costs the
+file that was there before."""
 
 import errno
 import os
@@ -13,8 +14,11 @@ import torch
 from cleanrl_alh.plumbing import files
 from cleanrl_alh.plumbing.errors import OutputError
 from cleanrl_alh.plumbing.files import save_atomically
+from experiments import sweep
 from experiments.case_study import account
+from experiments.case_study import run as case_study
 from experiments.mujoco import family_h
+from experiments.shared import runner
 from experiments.shared.outputs import write_report
 from tests.conftest import ROOT, run_dir_of
 
@@ -106,3 +110,17 @@ def test_a_report_that_cannot_be_written_is_one_sentence_and_keeps_the_one_befor
     with pytest.raises(SystemExit, match=r"No space left on device\); the file that was there before, if any, is kept"):
         write_report(page, "after")
     assert page.read_text() == before and sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "h.md", "results"]
+
+
+def test_a_grid_whose_results_folder_cannot_be_written_is_one_sentence_before_any_run(tmp_path, monkeypatch):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    started = []
+    monkeypatch.setattr(runner, "call_script", lambda *a, **k: started.append(a) or 1)
+    for main, grid in ((sweep.main, ["--envs", "MultiNormEnv-v0", "--variants", "td3-plain", "--seeds", "1"]),
+                       (case_study.main, ["--agents", "td3", "--seeds", "1"])):
+        with pytest.raises(SystemExit, match=r"^error: cannot write into the results folder '.*a_file/grid' \(a file "
+                                             r"stands where the folder should be\); give --results a folder that can "
+                                             r"be written\.$"):
+            main([*grid, "--results", str(blocker / "grid")])
+    assert not started

@@ -53,9 +53,9 @@ def save_atomically(obj, path: str) -> None:
         raise
 
 
-def check_writable(folder: str) -> None:
-    """Create ``folder`` and write a file in it, before a run spends any time: an OutputError naming the folder and
-    the cause when it cannot be written."""
+def check_writable(folder: str, what: str = "the run folder", fix: str = "pick another --runs-dir") -> None:
+    """Create ``folder`` and write a file in it, before a run (or a grid of runs) spends any time: an OutputError
+    naming ``what`` the folder is, the cause, and the ``fix``, when it cannot be written."""
     try:
         os.makedirs(folder, exist_ok=True)
         probe = os.path.join(folder, f".write-test-{os.getpid()}-{uuid.uuid4().hex}")
@@ -63,8 +63,7 @@ def check_writable(folder: str) -> None:
             pass
         os.unlink(probe)
     except OSError as e:
-        raise OutputError(f"cannot write into the run folder {folder!r} ({_cause(e)}); pick another "
-                          "--runs-dir.") from None
+        raise OutputError(f"cannot write into {what} {folder!r} ({_cause(e)}); {fix}.") from None
 
 
 def write_npz(path: str, arrays: dict[str, np.ndarray]) -> None:

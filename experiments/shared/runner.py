@@ -18,7 +18,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
-from cleanrl_alh.plumbing.files import STOPPED
+from cleanrl_alh.plumbing.errors import OutputError
+from cleanrl_alh.plumbing.files import STOPPED, check_writable
 
 ROOT = Path(__file__).resolve().parents[2]
 DONE = "done.json"
@@ -216,6 +217,15 @@ def report(folder: Path, code: int | None, n: int, total: int) -> None:
         if stopped:
             status += f" (stopped at step {stopped['step']}: {stopped['loss']} became {stopped['value']})"
     print(f"[{n}/{total}] {folder.name}: {status}", flush=True)
+
+
+def check_results_folder(results: Path) -> None:
+    """Make a grid's results folder and write a file in it before any run starts: one sentence (SystemExit) when it
+    cannot be written, rather than every run failing on its own."""
+    try:
+        check_writable(str(results), "the results folder", "give --results a folder that can be written")
+    except OutputError as e:
+        raise SystemExit(f"error: {e}") from None
 
 
 def run_all(jobs: list[tuple[Path, list[str], dict]], workers: int, finish=None) -> list[Path]:
