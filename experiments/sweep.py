@@ -73,7 +73,7 @@ from cleanrl_alh.plumbing.obs_maps import OBS_NORMALIZATION
 from experiments.mujoco.grid import ONLINE_PRESETS, VARIANTS, build_jobs
 from experiments.offline.grid import OFFLINE_ABLATIONS, OFFLINE_METHODS, OFFLINE_PRESETS, build_offline_jobs
 from experiments.shared import runner
-from experiments.shared.runner import ROOT, check_results_folder, run_all, run_dir_inside
+from experiments.shared.runner import ROOT, check_output_folder, run_all, run_dir_inside
 
 PRESETS = {**ONLINE_PRESETS, **OFFLINE_PRESETS}
 # A Ray task whose worker dies (killed, out of memory, its node lost) runs again, resuming the run's checkpoint:
@@ -200,7 +200,7 @@ def main(argv=None):
     missing = sorted({argv[0] for _, argv, _ in jobs if not Path(argv[0]).is_file()})
     if missing:  # one clear message rather than every run failing on its own
         raise SystemExit(f"sweep.py: error: no agent script {', '.join(missing)}")
-    check_results_folder(opts.results)
+    check_output_folder(opts.results)
     print(describe(opts, jobs), flush=True)
     if opts.backend == "ray":
         failed = run_on_ray(jobs, opts)

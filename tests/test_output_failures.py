@@ -18,6 +18,7 @@ from experiments import sweep
 from experiments.case_study import account
 from experiments.case_study import run as case_study
 from experiments.mujoco import family_h
+from experiments.offline import make_datasets
 from experiments.shared import runner
 from experiments.shared.outputs import write_report
 from tests.conftest import ROOT, run_dir_of
@@ -112,7 +113,7 @@ def test_a_report_that_cannot_be_written_is_one_sentence_and_keeps_the_one_befor
     assert page.read_text() == before and sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "h.md", "results"]
 
 
-def test_a_grid_whose_results_folder_cannot_be_written_is_one_sentence_before_any_run(tmp_path, monkeypatch):
+def test_a_grid_whose_output_folder_cannot_be_written_is_one_sentence_before_any_run(tmp_path, monkeypatch):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     started = []
@@ -123,4 +124,7 @@ def test_a_grid_whose_results_folder_cannot_be_written_is_one_sentence_before_an
                                              r"stands where the folder should be\); give --results a folder that can "
                                              r"be written\.$"):
             main([*grid, "--results", str(blocker / "grid")])
+    with pytest.raises(SystemExit, match=r"^error: cannot write into the behaviour runs' folder '.*a_file/work' .*; "
+                                         r"give --work-dir a folder that can be written\.$"):
+        make_datasets.main(["--preset", "small", "--work-dir", str(blocker / "work")])
     assert not started

@@ -49,7 +49,7 @@ from cleanrl_alh.plumbing.files import STOPPED
 from cleanrl_alh.plumbing.obs_maps import obs_scaling
 from envs import VALUE_GRID, value_curve
 from experiments.case_study.measures import record_measures
-from experiments.shared.runner import ROOT, check_results_folder, is_done, run_all, run_dir_inside
+from experiments.shared.runner import ROOT, check_output_folder, is_done, run_all, run_dir_inside
 
 
 def base_agent(agent: str) -> str:
@@ -222,7 +222,7 @@ def main(argv=None):
             parser.error(f"--{name.replace('_', '-')} must be positive")
     if opts.learning_starts < 512:
         parser.error("--learning-starts must be at least the batch size, 512")
-    check_results_folder(opts.results)
+    check_output_folder(opts.results)
     torch.set_num_threads(1)
     seeds = range(opts.first_seed, opts.first_seed + opts.seeds)
     todo = jobs(opts.agents, opts.schemes, seeds, opts.total_timesteps, opts.learning_starts,

@@ -55,7 +55,7 @@ from experiments.offline.collect import collect_episodes, collection_seed, episo
 from experiments.offline.d4rl import ENV_NAMES, KINDS, dataset_id, normalised_score
 from experiments.offline.minari_writer import MADE_WITH, dataset_exists, write_dataset
 from experiments.offline.train_behaviour import EVAL_EPISODES, Training, ensure_expert, ensure_medium
-from experiments.shared.runner import ROOT
+from experiments.shared.runner import ROOT, check_output_folder
 
 PRESETS = {
     "small": dict(envs=["Hopper-v4"], kinds=["random", "medium", "medium-replay"], size=100_000,
@@ -188,6 +188,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     error = check_opts(opts)
     if error:
         parser.error(error)
+    check_output_folder(opts.work_dir, "the behaviour runs' folder", "--work-dir")
     return opts
 
 

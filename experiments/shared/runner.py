@@ -219,11 +219,11 @@ def report(folder: Path, code: int | None, n: int, total: int) -> None:
     print(f"[{n}/{total}] {folder.name}: {status}", flush=True)
 
 
-def check_results_folder(results: Path) -> None:
-    """Make a grid's results folder and write a file in it before any run starts: one sentence (SystemExit) when it
-    cannot be written, rather than every run failing on its own."""
+def check_output_folder(folder: Path, what: str = "the results folder", flag: str = "--results") -> None:
+    """Make the folder a grid writes its runs into (``what``, given by ``flag``) and write a file in it before any
+    run starts: one sentence (SystemExit) when it cannot be written, rather than every run failing on its own."""
     try:
-        check_writable(str(results), "the results folder", "give --results a folder that can be written")
+        check_writable(str(folder), what, f"give {flag} a folder that can be written")
     except OutputError as e:
         raise SystemExit(f"error: {e}") from None
 
