@@ -75,6 +75,12 @@ def main(argv=None):
     runs = sweep_curves(opts.results, column)
     if not runs:
         raise SystemExit(f"aggregate.py: error: no finished runs in {opts.results}; run experiments/sweep.py first")
+    evaluated = set.intersection(*(set(s.tolist()) for per in runs.values() for seeds in per.values()
+                                   for s, _ in seeds.values()))
+    if opts.compare_at and not set(opts.compare_at) <= evaluated:
+        parser.error(f"--compare-at {min(set(opts.compare_at) - evaluated)} is not a step that every finished run "
+                     f"evaluated at (those are {', '.join(map(str, sorted(evaluated)[:3]))}, ... "
+                     f"{max(evaluated, default=0)}); give steps of the runs' eval.csv")
     out = opts.out or opts.results / "aggregate"
     if offline_report.is_offline(runs, column):
         text = offline_report.report(runs, out, column == SCORE, offline_runs() if opts.beside_authors else None)

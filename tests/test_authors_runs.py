@@ -213,6 +213,13 @@ def test_side_by_side_online_table_on_hand_made_runs():
     assert rows[-1] == "| EnvA-v4 | sac-plain | 100 | 30.0 ± 10.0 (2) | – | – | – |"
     assert rows[-2].startswith("| EnvA-v4 | sac-alh-a | 100 | 70.0 ± 10.0 (2) | – | +40.0 [")
     assert rows[-2].endswith("p 0.333 | – |")
+    # a step given by --compare-at that they did not evaluate: our cells, '–' for theirs
+    ours = {"td3-plain": seeds([0, 5, 10, 20], [0, 5, 20, 40], steps=(0, 25, 50, 100)),
+            "td3-alh-a": seeds([0, 5, 30, 60], [0, 5, 50, 80], steps=(0, 25, 50, 100))}
+    rows = [line for line in online_report.authors_comparison_lines({"EnvA-v4": ours}, authors, [25])
+            if line.startswith("| ")]
+    assert rows[-2:] == ["| EnvA-v4 | td3-alh-a | 25 | 5.0 ± 0.0 (2) | – | +0.0 [0.0, 0.0], p 1.000 | – |",
+                         "| EnvA-v4 | td3-plain | 25 | 5.0 ± 0.0 (2) | – | – | – |"]
 
 
 def test_side_by_side_offline_table_on_hand_made_runs():

@@ -197,7 +197,7 @@ def test_table2_percent_of_full_method(tmp_path):
     assert as_dict[("Average", "no-detach")] == pytest.approx(100 * (40 / 3) / 25)
 
 
-def test_aggregate_command_writes_tables_and_figures(synthetic, tmp_path_factory):
+def test_aggregate_command_writes_tables_and_figures(synthetic, tmp_path_factory, capsys):
     out = tmp_path_factory.mktemp("out")
     aggregate.main(["--results", str(synthetic), "--out", str(out)])
     text = (out / "results.md").read_text()
@@ -205,6 +205,11 @@ def test_aggregate_command_writes_tables_and_figures(synthetic, tmp_path_factory
     assert "| Avg (normalised) | 50.00 | 50.00 |" in text
     assert "| td3-alh-g > td3-plain | 0.44 |" in text
     assert (out / "curves_td3.png").stat().st_size > 0
+    with pytest.raises(SystemExit):  # a step the runs did not evaluate at: one sentence, nothing written
+        aggregate.main(["--results", str(synthetic), "--out", str(out / "at-150"), "--compare-at", "100", "150"])
+    assert not (out / "at-150").exists()
+    assert "--compare-at 150 is not a step that every finished run evaluated at (those are 100, 200, 300" in (
+        capsys.readouterr().err)
 
 
 def test_per_seed_table_and_comparison_steps(synthetic):

@@ -145,13 +145,16 @@ def authors_comparison_lines(runs, authors, steps: list[int] | None = None) -> l
         theirs = {v: authors[theirs_env][v] for v in per if v in authors[theirs_env]}
         compared.append(f"{env} beside their {theirs_env}")
         for step in steps or comparison_steps(per, theirs):
+            # a variant without that step (theirs, at a step given by --compare-at that they did not evaluate) is '–'
+            at_step = [{v: seeds for v, seeds in group.items() if all(step in s for s, _ in seeds.values())}
+                       for group in (per, theirs)]
             for variant in sorted(per):
                 plain = variant.split("-")[0] + "-plain"
                 cells = []
-                for group in (per, theirs):
+                for group in at_step:
                     x = values_at(group[variant], step) if variant in group else None
                     cells.append("–" if x is None else f"{x.mean():.1f} ± {x.std():.1f} ({len(x)})")
-                for group in (per, theirs):
+                for group in at_step:
                     cells.append("–" if variant == plain or plain not in group or variant not in group
                                  else difference_cell(values_at(group[variant], step), values_at(group[plain], step)))
                 lines.append(f"| {env} | {variant} | {step} | " + " | ".join(cells) + " |")
