@@ -31,6 +31,9 @@ instead, on the normalised scores (raw returns, said in every heading, when a ru
 * The IQM of the final scores (the last evaluation of each run, already normalised, so no min-max)
   with a 95% bootstrap interval stratified by dataset, and P(X > TD3+BC) per method.
 * offline_curves.png (Figure 11) and offline_ablations.png (Figure 12): score vs gradient step.
+
+Either report ends with where its runs came from: per task (or dataset) and variant, the code revisions, CPUs and
+library versions that done.json records for each invocation that trained a run (shared/provenance.py).
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ from experiments.mujoco import report as online_report
 from experiments.offline import report as offline_report
 from experiments.shared.authors_runs import mujoco_runs, offline_runs
 from experiments.shared.outputs import write_report
+from experiments.shared.provenance import sweep_provenance_table
 from experiments.shared.runs import sweep_curves, value_column
 
 
@@ -84,9 +88,12 @@ def main(argv=None):
     out = opts.out or opts.results / "aggregate"
     if offline_report.is_offline(runs, column):
         text = offline_report.report(runs, out, column == SCORE, offline_runs() if opts.beside_authors else None)
+        labels = ["dataset", "method"]
     else:
         text = online_report.report(runs, out, mujoco_runs() if opts.beside_authors else None, opts.compare_at,
                                     online_report.run_times(opts.results))
+        labels = ["task", "variant"]
+    text += "\n## Where the runs came from\n\n" + sweep_provenance_table(opts.results, labels)
     write_report(out / "results.md", text)
     print(text)
     print(f"written to {out}")

@@ -537,7 +537,7 @@ def test_every_agent_table_the_planned_comparisons_and_where_the_runs_came_from(
     assert planned[3].startswith("| ALH-g scaled, M raw | TD3 scaled | a hypothesis from M on raw states, or none")
     assert len(planned) == 6 and planned[5].startswith("2 of the 13 comparisons planned")
     assert "Holm's method over the 2 comparisons here" in planned[5]
-    origin = case_study_report.provenance_table(runs).splitlines()
+    origin = case_study_report.origins_table(runs).splitlines()
     assert origin[2] == "| non-bias | TD3 scaled | 2 | not recorded | – | – |"
     assert origin[4] == ("| non-bias | ALH-g scaled, M raw | 2 | aaaaaaa, aaaaaaa (changed tree) | AMD EPYC "
                          "| 2.13.0+cpu, 1.4.0, 4.1.0, 2.4.6 |")

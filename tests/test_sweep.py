@@ -9,7 +9,7 @@ from experiments import aggregate, sweep
 from experiments.mujoco import family_h
 from experiments.mujoco import grid as mujoco_grid
 from experiments.mujoco import report as online_report
-from experiments.shared import runner, stats
+from experiments.shared import provenance, runner, stats
 from experiments.shared.runs import sweep_curves
 
 TINY = ["--envs", "MultiNormEnv-v0", "--variants", "td3-plain", "td3-alh-a", "--seeds", "1",
@@ -205,6 +205,8 @@ def test_aggregate_command_writes_tables_and_figures(synthetic, tmp_path_factory
     assert "| Avg (normalised) | 50.00 | 50.00 |" in text
     assert "| td3-alh-g > td3-plain | 0.44 |" in text
     assert (out / "curves_td3.png").stat().st_size > 0
+    assert text.split("## Where the runs came from\n\n")[1].splitlines()[2] == (
+        "| EnvA-v4 | td3-alh-g | 2 | not recorded | – | – |")  # hand-made runs: done.json without provenance
     with pytest.raises(SystemExit):  # a step the runs did not evaluate at: one sentence, nothing written
         aggregate.main(["--results", str(synthetic), "--out", str(out / "at-150"), "--compare-at", "100", "150"])
     assert not (out / "at-150").exists()
@@ -225,6 +227,25 @@ def test_per_seed_table_and_comparison_steps(synthetic):
         "| EnvA-v4 | td3-plain | 2 | 20.0 | 10.0 | – |"]
     # by default: the steps nearest to 1/3, 2/3 and all of the budget
     assert "| task | variant | seed | @ 100 | @ 200 | @ 300 | wall (s) |" in online_report.per_seed_lines(runs, {})
+
+
+def test_the_provenance_table_names_every_part_of_every_run():
+    amd = {"commit": "a" * 40, "clean": True, "cpu": "AMD EPYC", "torch": "2.13.0+cpu", "gymnasium": "1.4.0",
+           "mujoco": "4.2.0", "numpy": "2.4.6"}
+    xeon = {**amd, "commit": "b" * 40, "clean": False, "cpu": "Intel Xeon", "mujoco": "4.1.0"}
+    assert provenance.origin({"provenance": xeon, "parts": [amd, xeon], "resumed": True}) == ([amd, xeon], True)
+    assert provenance.origin({"provenance": amd, "resumed": True}) == ([amd], True)  # from before parts.json
+    assert provenance.origin({"provenance": amd}) == ([amd], False) and provenance.origin({}) == ([], False)
+    groups = [(["EnvA-v4", "td3-plain"], [([amd], False), ([amd, xeon], True), ([], False)]),
+              (["EnvA-v4", "td3-alh-a"], [([], True)])]
+    lines = provenance.provenance_table(["task", "variant"], groups).splitlines()
+    assert lines[:4] == [
+        "| task | variant | runs | code revision | CPU | torch, gymnasium, mujoco, numpy |",
+        "|---|---|---|---|---|---|",
+        "| EnvA-v4 | td3-plain | 3 (1 resumed) | aaaaaaa, bbbbbbb (changed tree); 1 not recorded "
+        "| AMD EPYC, Intel Xeon | 2.13.0+cpu, 1.4.0, 4.1.0, 2.4.6; 2.13.0+cpu, 1.4.0, 4.2.0, 2.4.6 |",
+        "| EnvA-v4 | td3-alh-a | 1 (1 resumed) | not recorded | – | – |"]
+    assert lines[-1] == provenance.FOOTNOTE
 
 
 def test_aggregate_without_results_is_a_clear_error(tmp_path):

@@ -32,6 +32,7 @@ from experiments.case_study.runs import (
     value_at,
 )
 from experiments.shared.authors_runs import CASE_STUDY_STEPS, SOURCE
+from experiments.shared.provenance import provenance_table
 from experiments.shared.stats import fisher_one_sided, fisher_two_sided, holm_table, wilson_interval
 
 SUMMARY_FRACTIONS = (0.5, 0.75, 1.0)  # fixed-step table: these fractions of the last common evaluation step
@@ -354,27 +355,11 @@ def planned_table(runs, scheme: str = "non-bias") -> str:
                       ps, footnote)
 
 
-def provenance_table(runs) -> str:
-    """Where the runs came from: per agent and scheme, the code revisions (and whether their trees were clean),
-    CPUs and library versions of done.json; 'not recorded' for runs from before done.json kept them."""
-    lines = ["| scheme | agent | runs | code revision | CPU | torch, gymnasium, mujoco, numpy |",
-             "|---|---|---|---|---|---|"]
-    for scheme, agent in present(runs):
-        seeds = runs[(agent, scheme)]
-        found = [r["provenance"] for r in seeds if r.get("provenance")]
-        missing = len(seeds) - len(found)
-        revisions = sorted({f"{p['commit'][:7] if p.get('commit') else '?'}"
-                            f"{'' if p.get('clean') else ' (changed tree)'}" for p in found})
-        cpus = sorted({p.get("cpu") or "?" for p in found})
-        versions = sorted({", ".join(str(p.get(k)) for k in ("torch", "gymnasium", "mujoco", "numpy")) for p in found})
-        note = f"; {missing} not recorded" if missing and found else ("not recorded" if missing else "")
-        lines.append(f"| {scheme} | {LABELS[agent]} | {len(seeds)} | {', '.join(revisions)}{note} "
-                     f"| {', '.join(cpus) or '–'} | {'; '.join(versions) or '–'} |")
-    lines += ["", "From each run's done.json (experiments/common.py records them since provenance was added; "
-              "earlier runs have none): the commit the runner's checkout was at when the run finished, whether its "
-              "tracked files outside experiments/results differed from it, the CPU's model name and the library "
-              "versions."]
-    return "\n".join(lines) + "\n"
+def origins_table(runs) -> str:
+    """Where the runs came from, per agent and scheme (shared.provenance)."""
+    groups = [([scheme, LABELS[agent]], [run["origin"] for run in runs[(agent, scheme)]])
+              for scheme, agent in present(runs)]
+    return provenance_table(["scheme", "agent"], groups)
 
 
 def time_table(runs) -> str:
@@ -414,6 +399,6 @@ def results_markdown(runs, authors=None) -> str:
                  *[(f"Per seed, {scheme} scheme", per_seed_table(runs, scheme))
                    for scheme in SCHEMES if any(s == scheme for s, _ in present(runs))],
                  ("Time per run", time_table(runs)),
-                 ("Where the runs came from", provenance_table(runs))]
+                 ("Where the runs came from", origins_table(runs))]
     return "\n".join(f"## {title}\n\n{table}" for title, table in sections)
 

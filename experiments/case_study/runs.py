@@ -11,6 +11,7 @@ import numpy as np
 from cleanrl_alh.plumbing.eval_csv import EVAL_CSV, read_eval_csv
 from envs import GLOBAL_MAXIMUM, LOCAL_MAXIMUM
 from experiments.case_study.run import AGENTS, SCHEMES
+from experiments.shared.provenance import origin
 from experiments.shared.runs import (
     finished_runs,
     read_done,
@@ -78,7 +79,7 @@ def load_results(results: Path) -> dict[tuple[str, str], list[dict]]:
     (states, the actions chosen there)}: saved, or recovered from the states by executed_actions), actions_saved
     (whether the run saved its actions),
     wall_s (None where the run was finished by a resumed invocation), stopped (the step of a stop on a non-finite
-    loss, or None) and provenance (done.json's, None for runs from before it was recorded);
+    loss, or None) and origin (where each invocation that trained it came from, shared.provenance.origin);
     shared/authors_runs.py builds the same dicts from the authors' runs."""
     runs = defaultdict(list)
     for folder, agent, scheme, seed in finished_runs(results):
@@ -95,7 +96,7 @@ def load_results(results: Path) -> dict[tuple[str, str], list[dict]]:
              "actions_saved": saved_actions(arrays),
              "wall_s": None if done.get("resumed") else done.get("wall_s"),
              "stopped": done["stopped"]["step"] if done.get("stopped") else None,
-             "provenance": done.get("provenance")})
+             "origin": origin(done)})
     return {key: sorted(seeds, key=lambda r: r["seed"]) for key, seeds in runs.items()}
 
 
