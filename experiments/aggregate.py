@@ -79,8 +79,7 @@ def main(argv=None):
     runs = sweep_curves(opts.results, column)
     if not runs:
         raise SystemExit(f"aggregate.py: error: no finished runs in {opts.results}; run experiments/sweep.py first")
-    evaluated = set.intersection(*(set(s.tolist()) for per in runs.values() for seeds in per.values()
-                                   for s, _ in seeds.values()))
+    evaluated = online_report.evaluated_steps(*runs.values())
     if opts.compare_at and not set(opts.compare_at) <= evaluated:
         parser.error(f"--compare-at {min(set(opts.compare_at) - evaluated)} is not a step that every finished run "
                      f"evaluated at (those are {', '.join(map(str, sorted(evaluated)[:3]))}, ... "

@@ -73,7 +73,8 @@ from cleanrl_alh.plumbing.obs_maps import OBS_NORMALIZATION
 from experiments.mujoco.grid import ONLINE_PRESETS, VARIANTS, build_jobs
 from experiments.offline.grid import OFFLINE_ABLATIONS, OFFLINE_METHODS, OFFLINE_PRESETS, build_offline_jobs
 from experiments.shared import runner
-from experiments.shared.runner import ROOT, check_output_folder, run_all, run_dir_inside
+from experiments.shared.outputs import check_output_folder
+from experiments.shared.runner import ROOT, run_all, run_dir_inside
 
 PRESETS = {**ONLINE_PRESETS, **OFFLINE_PRESETS}
 # A Ray task whose worker dies (killed, out of memory, its node lost) runs again, resuming the run's checkpoint:

@@ -49,7 +49,8 @@ from cleanrl_alh.plumbing.files import STOPPED
 from cleanrl_alh.plumbing.obs_maps import obs_scaling
 from envs import VALUE_GRID, value_curve
 from experiments.case_study.measures import record_measures
-from experiments.shared.runner import ROOT, check_output_folder, is_done, run_all, run_dir_inside
+from experiments.shared.outputs import check_output_folder
+from experiments.shared.runner import ROOT, is_done, run_all, run_dir_inside
 
 
 def base_agent(agent: str) -> str:

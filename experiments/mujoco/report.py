@@ -120,12 +120,16 @@ def p_value(p: float) -> str:
     return "p < 0.001" if p < 0.001 else f"p {p:.3f}"
 
 
+def evaluated_steps(*groups: dict) -> set[int]:
+    """The evaluation steps that every run of ``groups`` ({variant: {seed: (steps, values)}} each) has."""
+    return set.intersection(*(set(s.tolist()) for per in groups for seeds in per.values() for s, _ in seeds.values()))
+
+
 def comparison_steps(ours: dict, theirs: dict, fractions=(1 / 3, 2 / 3, 1.0)) -> list[int]:
     """The evaluation steps, among those every run of ours and of theirs has, nearest to ``fractions`` of the
     last step every run of ours has."""
-    steps = [set(s.tolist()) for per in (ours, theirs) for seeds in per.values() for s, _ in seeds.values()]
     ours_last = min(int(s[-1]) for seeds in ours.values() for s, _ in seeds.values())
-    common = sorted(x for x in set.intersection(*steps) if 0 < x <= ours_last)
+    common = sorted(x for x in evaluated_steps(ours, theirs) if 0 < x <= ours_last)
     return sorted({min(common, key=lambda c: abs(c - q * ours_last)) for q in fractions}) if common else []
 
 

@@ -55,7 +55,8 @@ from experiments.offline.collect import collect_episodes, collection_seed, episo
 from experiments.offline.d4rl import ENV_NAMES, KINDS, dataset_id, normalised_score
 from experiments.offline.minari_writer import MADE_WITH, dataset_exists, write_dataset
 from experiments.offline.train_behaviour import EVAL_EPISODES, Training, ensure_expert, ensure_medium
-from experiments.shared.runner import ROOT, check_output_folder
+from experiments.shared.outputs import check_output_folder
+from experiments.shared.runner import ROOT
 
 PRESETS = {
     "small": dict(envs=["Hopper-v4"], kinds=["random", "medium", "medium-replay"], size=100_000,

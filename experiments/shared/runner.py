@@ -18,8 +18,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
-from cleanrl_alh.plumbing.errors import OutputError
-from cleanrl_alh.plumbing.files import STOPPED, check_writable
+from cleanrl_alh.plumbing.files import STOPPED
 
 ROOT = Path(__file__).resolve().parents[2]
 DONE = "done.json"
@@ -217,15 +216,6 @@ def report(folder: Path, code: int | None, n: int, total: int) -> None:
         if stopped:
             status += f" (stopped at step {stopped['step']}: {stopped['loss']} became {stopped['value']})"
     print(f"[{n}/{total}] {folder.name}: {status}", flush=True)
-
-
-def check_output_folder(folder: Path, what: str = "the results folder", flag: str = "--results") -> None:
-    """Make the folder a grid writes its runs into (``what``, given by ``flag``) and write a file in it before any
-    run starts: one sentence (SystemExit) when it cannot be written, rather than every run failing on its own."""
-    try:
-        check_writable(str(folder), what, f"give {flag} a folder that can be written")
-    except OutputError as e:
-        raise SystemExit(f"error: {e}") from None
 
 
 def run_all(jobs: list[tuple[Path, list[str], dict]], workers: int, finish=None) -> list[Path]:

@@ -149,7 +149,8 @@ def permutation_p(x: np.ndarray, y: np.ndarray) -> float:
     if math.comb(n, k) <= PERMUTATION_LIMIT:
         members = all_splits(n, k)
     else:
-        members = np.argsort(np.random.default_rng(0).random((PERMUTATION_LIMIT, n)), axis=1) < k
+        rng = np.random.default_rng(0)
+        members = np.argsort(rng.random((PERMUTATION_LIMIT, n)), axis=1) < k
     sums = members @ pooled
     diffs = np.abs(sums / k - (pooled.sum() - sums) / (n - k))
     return float(np.mean(diffs >= observed - 1e-9 * max(1.0, observed)))
