@@ -68,10 +68,19 @@ import os
 import shutil
 from pathlib import Path
 
+from cleanrl_alh.plumbing.env_ids import env_spec
+from cleanrl_alh.plumbing.errors import ConfigError
 from cleanrl_alh.plumbing.eval_csv import EVAL_CSV
+from cleanrl_alh.plumbing.minari_datasets import missing_dataset
 from cleanrl_alh.plumbing.obs_maps import OBS_NORMALIZATION
 from experiments.mujoco.grid import ONLINE_PRESETS, VARIANTS, build_jobs
-from experiments.offline.grid import OFFLINE_ABLATIONS, OFFLINE_METHODS, OFFLINE_PRESETS, build_offline_jobs
+from experiments.offline.grid import (
+    OFFLINE_ABLATIONS,
+    OFFLINE_METHODS,
+    OFFLINE_PRESETS,
+    build_offline_jobs,
+    with_namespace,
+)
 from experiments.shared import runner
 from experiments.shared.outputs import check_output_folder
 from experiments.shared.runner import ROOT, run_all, run_dir_inside
@@ -181,6 +190,22 @@ def parse_args(argv=None):
     return opts
 
 
+def check_ids(opts) -> None:
+    """One sentence for an env id that is not registered, or a dataset that is not on this machine, before any run
+    starts, rather than one failure per run. On Ray the datasets need only be where the workers run, so they are
+    left to the runs there."""
+    try:
+        if not opts.offline:
+            for env_id in opts.envs:
+                env_spec(env_id)
+        elif opts.backend == "local":
+            for dataset_id in opts.datasets:
+                if missing := missing_dataset(with_namespace(dataset_id, opts.namespace)):
+                    raise ConfigError(missing)
+    except ConfigError as e:
+        raise SystemExit(f"sweep.py: error: {e}") from None
+
+
 def describe(opts, jobs: list) -> str:
     """One line saying what the sweep is about to run."""
     if opts.offline:
@@ -201,6 +226,7 @@ def main(argv=None):
     missing = sorted({argv[0] for _, argv, _ in jobs if not Path(argv[0]).is_file()})
     if missing:  # one clear message rather than every run failing on its own
         raise SystemExit(f"sweep.py: error: no agent script {', '.join(missing)}")
+    check_ids(opts)
     check_output_folder(opts.results)
     print(describe(opts, jobs), flush=True)
     if opts.backend == "ray":

@@ -85,6 +85,22 @@ def test_no_page_speaks_of_how_or_when_it_was_written():
     assert not found, "\n".join(found)
 
 
+def test_every_p_in_the_readmes_results_rows_is_typed_as_its_linked_page_types_it():
+    """A README row gives its page's p and Holm p as the page does, not rounded again (where a number is given in
+    several forms, once rounded differently, the reader cannot tell which one was tested)."""
+    rows = [line for line in (ROOT / "README.md").read_text().splitlines() if re.match(r"\| \[.+?\]\(docs/", line)]
+    assert len(rows) >= 8
+    checked, mismatches = 0, []
+    for row in rows:
+        target = re.match(r"\| \[.+?\]\((docs/[\w.]+)", row)[1]
+        page = " ".join((ROOT / target).read_text().split())
+        for token in re.findall(r"\b(?:p|Holm) (?:= )?<? ?\d[\d.e-]*\d", row):
+            checked += 1
+            if token not in page:
+                mismatches.append(f"{target}: {token}")
+    assert checked >= 30 and not mismatches, mismatches
+
+
 def test_mujoco_per_seed_rows_are_the_runs_eval_csv_and_done_json_rounded_once():
     """Each per-seed table of docs/mujoco.md ('| variant | seed | 50k | ... | wall (s) |') against the run folders of
     the results its section's command names: every return is eval.csv's `mean` at that step rounded to an integer,

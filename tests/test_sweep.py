@@ -79,6 +79,21 @@ def test_tiny_sweep_on_the_local_backend(tmp_path):
 
 
 
+def test_an_unknown_env_id_or_a_missing_dataset_is_one_sentence_before_any_run(tmp_path, monkeypatch):
+    started = []
+    monkeypatch.setattr(runner, "call_script", lambda *a, **k: started.append(a) or 1)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
+    with pytest.raises(SystemExit, match=r"^sweep.py: error: unknown environment id 'NoSuchEnv-v9': pick a "
+                                         r"registered id such as 'Hopper-v4'"):
+        sweep.main([*TINY[:1], "MultiNormEnv-v0", "NoSuchEnv-v9", *TINY[2:], "--results", str(tmp_path / "on")])
+    # the namespace is applied before the dataset is looked for
+    with pytest.raises(SystemExit, match=r"^sweep.py: error: no Minari dataset 'mine/hopper/medium-v0' in .*"
+                                         r"datasets \(present: none\); get it with `minari download"):
+        sweep.main(["--preset", "offline-small", "--datasets", "alh-small/hopper/medium-v0", "--namespace", "mine",
+                    "--results", str(tmp_path / "off")])
+    assert not started and not (tmp_path / "on").exists() and not (tmp_path / "off").exists()
+
+
 def test_collect_results_keeps_the_eval_file_and_the_normalisation_statistics_of_a_run(tmp_path):
     for name, statistics in (("norm", '{"mean": [1.5], "std": [0.5]}'), ("raw", None)):
         run = tmp_path / name / "runs" / f"MultiNormEnv-v0__td3-plain__1__{name}"
