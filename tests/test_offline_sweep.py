@@ -187,8 +187,8 @@ def test_offline_report_tables_and_the_papers_reference_row(tmp_path):
     assert "| dataset | ALH+BC | TD3+BC |" in text  # only the methods of the grid, in the paper's order
     assert "| alh-small/hopper/medium-v0 | 60.00 ± 10.00 | 55.00 ± 5.00 |" in text
     assert "| Avg hopper | 32.00 | 30.00 |" in text and "| Avg all | 31.33 | 30.00 |" in text
-    paper_row = next(line for line in text.splitlines() if "*74.6*" in line)
-    assert "not ours" in paper_row and "*76.8*" in paper_row
+    paper_row = next(line for line in text.splitlines() if "*74.63*" in line)
+    assert "not ours" in paper_row and "*76.80*" in paper_row
     assert "| ALH+BC > TD3+BC | 0.25 |" in text
     assert "Table 4" not in text and "Table 1" not in text
     assert (out / "offline_curves.png").stat().st_size > 0 and not (out / "offline_ablations.png").exists()
@@ -233,7 +233,7 @@ def test_raw_return_fallback_without_reference_scores(tmp_path):
         in text
     assert "| alh-small/hopper/medium-v0 | 60.00 ± 10.00 | 55.00 ± 5.00 |" in text
     assert "| alh-small/hopper/random-v0 | 37.00 ± 0.00 | - |" in text  # its raw mean column: 10 x 3 + 7
-    assert "not comparable with raw returns" in text and "*74.6*" not in text
+    assert "not comparable with raw returns" in text and "*74.63*" not in text
     assert "Final raw returns: no reference scores" in text
     assert "n/a (a task has one run)" in text  # the random dataset has a single run: no bootstrap interval
 

@@ -29,7 +29,7 @@ LABELS = {"alh-bc": "ALH+BC", "alh": "ALH", "td3-bc": "TD3+BC", "bc": "BC",
           **{f"alh-bc-{a}": f"ALH+BC, {a.replace('-', ' ')}" for a in ABLATION_SETTINGS},
           **{f"alh-{a}": f"ALH, {a.replace('-', ' ')}" for a in ABLATION_SETTINGS}}
 # The paper's Table 3, "Avg All" row (15 D4RL -v2 datasets, 1M steps): a published reference point, not ours.
-PAPER_TABLE3_AVERAGES = {"alh-bc": 74.6, "alh": 25.8, "td3-bc": 76.8, "bc": 64.1}
+PAPER_TABLE3_AVERAGES = {"alh-bc": 74.63, "alh": 25.81, "td3-bc": 76.80, "bc": 64.12}  # as the paper prints them
 ALL_DATASETS = "all datasets"
 
 
@@ -112,13 +112,13 @@ def table3_lines(runs, what: str, scored: bool, paper_row: bool = True) -> list[
     for label, averages in table3_averages(t3, methods):
         lines.append(f"| {label} | " + " | ".join(f"{averages[m]:.2f}" if m in averages else "-" for m in methods)
                      + " |")
-    paper = ", ".join(f"{LABELS[m]} {v}" for m, v in PAPER_TABLE3_AVERAGES.items())
+    paper = ", ".join(f"{LABELS[m]} {v:.2f}" for m, v in PAPER_TABLE3_AVERAGES.items())
     if not paper_row:
         return [*lines, "", "± is the std across seeds at the best point of the seed-averaged curve; 'Avg' rows "
                             "average the best scores."]
     if scored:
         lines.append("| *the paper's Avg All (published; D4RL -v2, 15 datasets, 1M steps): not ours* | "
-                     + " | ".join(f"*{PAPER_TABLE3_AVERAGES[m]}*" for m in methods) + " |")
+                     + " | ".join(f"*{PAPER_TABLE3_AVERAGES[m]:.2f}*" for m in methods) + " |")
     else:
         lines += ["", f"The paper's published averages ({paper}; normalised scores on the 15 D4RL -v2 datasets) "
                       "are not comparable with raw returns."]
