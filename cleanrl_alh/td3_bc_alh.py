@@ -336,7 +336,7 @@ def main(args: Args):
 
     def agent_state():
         """What the model file holds: every network, and what evaluation needs without the dataset."""
-        # env_spec, a JSON string: --evaluate-checkpoint rebuilds the evaluation env from it
+        # env_spec, a JSON string: --evaluate-model rebuilds the evaluation env from it
         state = {"dataset_id": args.dataset_id,
                  "env_spec": env_spec.to_json(), "obs_mean": torch.as_tensor(obs_mean),
                  "obs_std": torch.as_tensor(obs_std),
