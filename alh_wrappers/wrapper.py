@@ -32,7 +32,8 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
 
     * On reset, h' is the model's *live* h_0 (read at that moment, so it follows training).
       ``reset_hypothesis=False`` does that on the first reset only and then carries h' over from
-      one episode to the next, as the authors' evaluation did (a quirk, not Algorithm 1).
+      one episode to the next, as the authors' evaluation did (a quirk, not Algorithm 1). A seeded
+      reset then no longer fixes the observations, so gymnasium's check_env fails its determinism check.
     * ``adaptive=True``: after each step, h' = normalize(h' + M({(s, a, r)})) with the previous
       observation s, the executed action a and the reward r. ``adaptive=False``: h' stays
       the live h_0 (ALH-g data collection and the ``no-adaptation`` ablation).

@@ -95,6 +95,31 @@ def script(request):
     return importlib.import_module(f"cleanrl_alh.{request.param}")
 
 
+def adam_steps(optimizer_state) -> set[int]:
+    """The step counts in an Adam state dict (one value where every parameter took every step)."""
+    return {int(s["step"]) for s in optimizer_state["state"].values()}
+
+
+def spy_on_plugin(script, monkeypatch) -> tuple[list, list]:
+    """Lists that record which envs an agent script builds, as (with a hypothesis model, adaptive), training's
+    first and then one per evaluation, and how it asks the plug-in for h', as (detach, localization) per call."""
+    made, localized = [], []
+    make_env, original_localized = script.make_env, script.HypothesisModel.localized
+
+    def spy_make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
+                     **kwargs):
+        made.append((model is not None, adaptive))
+        return make_env(env_id, seed, idx, capture_video, run_dir, model, adaptive, env_kwargs, **kwargs)
+
+    def spy_localized(self, *a, **kw):
+        localized.append((kw["detach"], kw["localization"]))
+        return original_localized(self, *a, **kw)
+
+    monkeypatch.setattr(script, "make_env", spy_make_env)
+    monkeypatch.setattr(script.HypothesisModel, "localized", spy_localized)
+    return made, localized
+
+
 def field_docstrings(script: Path, class_name: str = "Args") -> dict[str, str]:
     """Each dataclass field's docstring, read from the script's source as tyro reads it (and from RunArgs's, for the
     fields a script's Args takes from it)."""

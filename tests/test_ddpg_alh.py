@@ -13,11 +13,12 @@ from tests.conftest import (
     ROOT,
     CommandLine,
     NaNRewardEnv,
-    episode_states,
+    adam_steps,
     field_docstrings,
     read_eval_csv,
     run_dir_of,
     scalars,
+    spy_on_plugin,
 )
 
 SCRIPT = ROOT / "cleanrl_alh" / "ddpg_alh.py"
@@ -36,10 +37,6 @@ def ddpg():
 
 def tiny_args(ddpg, tmp_path, **overrides):
     return ddpg.Args(**{**TINY, "runs_dir": str(tmp_path), **overrides})
-
-
-def adam_steps(optimizer_state):
-    return {int(s["step"]) for s in optimizer_state["state"].values()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -101,21 +98,7 @@ VARIANTS = {
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_smoke_run_on_multinorm(ddpg, tmp_path, monkeypatch, variant):
-    # Spies: which env the script builds (training first, then one per evaluation) and how it asks for h'.
-    made, localized = [], []
-    make_env, original_localized = ddpg.make_env, ddpg.HypothesisModel.localized
-
-    def spy_make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
-                     **kwargs):
-        made.append((model is not None, adaptive))
-        return make_env(env_id, seed, idx, capture_video, run_dir, model, adaptive, env_kwargs, **kwargs)
-
-    def spy_localized(self, *a, **kw):
-        localized.append((kw["detach"], kw["localization"]))
-        return original_localized(self, *a, **kw)
-
-    monkeypatch.setattr(ddpg, "make_env", spy_make_env)
-    monkeypatch.setattr(ddpg.HypothesisModel, "localized", spy_localized)
+    made, localized = spy_on_plugin(ddpg, monkeypatch)
     args = tiny_args(ddpg, tmp_path, checkpoint_frequency=TINY["total_timesteps"], **VARIANTS[variant])
     rows = ddpg.main(args)
     run = run_dir_of(tmp_path)
@@ -195,31 +178,6 @@ def test_smoke_run_on_hopper(ddpg, tmp_path, variant):
     saved = torch.load(run / "ddpg_alh.cleanrl_model", weights_only=True)
     assert saved["actor"]["fc1.weight"].shape == (256, 11 + 64)
     assert not torch.equal(saved["qf1"]["fc1.weight"], saved["qf1_target"]["fc1.weight"])
-
-
-@pytest.mark.parametrize("truncation_as_terminal", [False, True])
-def test_bias_scheme_and_time_limits(ddpg, tmp_path, truncation_as_terminal):
-    """Bias scheme: zero warm-up actions from U(200, 260), so a training episode only ends by its time
-    limit at step 100; evaluation from U(0, 600). The replay buffer holds the true final observation of
-    that step (SAME_STEP autoreset), and done is set there only with --truncation-as-terminal."""
-    args = tiny_args(ddpg, tmp_path, bias_scheme=True, total_timesteps=150, learning_starts=150,
-                     checkpoint_frequency=150, eval_frequency=150, eval_episodes=6, save_eval_states=True,
-                     save_model=False, truncation_as_terminal=truncation_as_terminal)
-    ddpg.main(args)
-    run = run_dir_of(tmp_path)
-    data = torch.load(run / "checkpoint.pt", weights_only=False)["replay_buffer"]["data"]
-    assert len(data["obs"]) == 150 and torch.all(data["actions"] == 0)
-    assert torch.all((data["obs"] >= 200) & (data["obs"] <= 260))
-    assert torch.equal(data["next_obs"], data["obs"])  # s' = s + 0, also at the time limit (not the reset state)
-    assert data["obs"][100] != data["obs"][99]  # a new episode started after step 100
-    expected = torch.zeros(150)
-    if truncation_as_terminal:
-        expected[99] = 1
-    assert torch.equal(data["dones"].flatten(), expected)
-    assert scalars(run)["charts/episodic_length"] == [100.0]
-    states = np.load(run / "eval_states.npz")
-    starts = [x[0, 0] for x in episode_states(states).values()]
-    assert len(starts) == 6 and (min(starts) < 200 or max(starts) > 260)  # evaluation from U(0, 600)
 
 
 # ---------------------------------------------------------------------------------------------

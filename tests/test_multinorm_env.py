@@ -52,6 +52,7 @@ def test_terminates_on_leaving_the_range():
     env.reset(seed=0, options={"init_range": (3.0, 4.0)})
     steps = 0
     while True:
+        before = env.state
         obs, reward, terminated, truncated, _ = env.step(np.array([-1.0], np.float32))
         steps += 1
         if terminated:
@@ -60,6 +61,9 @@ def test_terminates_on_leaving_the_range():
     assert steps in (4, 5)
     assert obs[0] == 0.0 and env.observation_space.contains(obs)
     assert not truncated
+    # the last reward is that of the true s' below 0, though the observation is clipped to the box
+    assert before - 1.0 < 0 and reward == float(multinorm_reward(np.float32(before - 1.0)))
+    assert reward != float(multinorm_reward(0.0))  # not the reward of the clipped observation
 
 
 def test_gym_make_truncates_at_step_100_and_not_before():

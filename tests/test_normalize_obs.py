@@ -10,7 +10,7 @@ import torch
 
 import envs  # noqa: F401  (registers MultiNormEnv-v0)
 from cleanrl_alh.plumbing.obs_maps import ObsNormalization, hypothesis_input, obs_map
-from tests.conftest import read_eval_csv, run_dir_of
+from tests.conftest import UNAVOIDABLE_CHECK_ENV_WARNINGS, check_env_strict, read_eval_csv, run_dir_of
 
 TINY = dict(env_id="Hopper-v4", total_timesteps=300, learning_starts=150, batch_size=32, buffer_size=1000,
             hidden_dim=32, hypothesis_hidden_dim=16, eval_frequency=100, eval_episodes=1, log_frequency=50,
@@ -41,7 +41,13 @@ def test_statistics_are_the_warm_up_states_and_the_buffer_is_standardised_when_t
     # the warm-up's rows, standardised in place (obs and next_obs); every later row arrived standardised
     for name in ("obs", "next_obs"):
         torch.testing.assert_close(rows[name][:150], (warmup[name] - stats["mean"]) / stats["std"], rtol=0, atol=0)
-    assert abs(rows["obs"][150:].mean().item()) < 5
+    # within an episode each row's obs is the row before's next_obs: across the seam between the warm-up's rows
+    # (standardised in place) and the first trained step's, and on to the run's end
+    dones = rows["dones"].flatten()
+    assert dones[149] == 0 and len(rows["obs"]) == 300
+    for i in range(149, 299):
+        if dones[i] == 0:
+            assert torch.equal(rows["obs"][i + 1], rows["next_obs"][i]), i
     model_file = next(run_dir_of(tmp_path / "full").glob("*.cleanrl_model"))
     saved = torch.load(model_file, weights_only=True)
     assert torch.equal(saved["obs_normalization"]["mean"], stats["mean"])
@@ -133,3 +139,24 @@ def test_a_dimension_that_did_not_vary_is_centred_and_said():
     assert norm.fit(np.array([[0.0, 7.0], [2.0, 7.0]])) == [1]
     assert norm.half_range.tolist() == [1.0, 1.0] and norm.centre.tolist() == [1.0, 7.0]
     assert norm(np.array([3.0, 8.0])).tolist() == [2.0, 1.0]
+
+
+def test_the_standardised_env_alone_and_under_the_hypothesis_wrapper_passes_check_env():
+    from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
+
+    for env_id, scale_bounded in (("Hopper-v4", False), ("MultiNormEnv-v0", True)):
+        space = gym.make(env_id).observation_space
+        norm = obs_map(space, scale_bounded, True)
+        for fitted in (False, True):
+            if fitted:
+                space.seed(0)
+                raw = np.array([space.sample() for _ in range(50)])  # Hopper's unbounded space samples N(0, 1)
+                norm.fit(raw if norm.inner is None else norm.inner(raw))
+            env = norm.wrap(gym.make(env_id))
+            check_env_strict(env, allowed=UNAVOIDABLE_CHECK_ENV_WARNINGS, skip_render_check=True)
+            model = HypothesisModel.for_env(env, hidden_dim=16)
+            for adaptive in (False, True):
+                wrapped = HypothesisObservationWrapper(env, model, adaptive=adaptive,
+                                                       hypothesis_input=hypothesis_input(space, scale_bounded, "raw",
+                                                                                         norm))
+                check_env_strict(wrapped, allowed=UNAVOIDABLE_CHECK_ENV_WARNINGS, skip_render_check=True)

@@ -1,6 +1,7 @@
 """What the online scripts (TD3, DDPG, SAC) must hold alike: every numeric flag checked up front, the
 actor and critic width flag, one clean TensorBoard curve after a resume, model files that load with
-weights_only=True, and the authors' rollout quirks behind --authors-rollout."""
+weights_only=True, the authors' rollout quirks behind --authors-rollout, and the bias scheme's training starts,
+zero warm-up and time limits."""
 
 import importlib
 import math
@@ -16,7 +17,8 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from cleanrl_alh.plumbing.errors import ConfigError
-from tests.conftest import ROOT, run_dir_of
+from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling
+from tests.conftest import ROOT, episode_states, run_dir_of, scalars
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
             hypothesis_hidden_dim=16, eval_frequency=100, eval_episodes=2, log_frequency=50, progress=False,
@@ -200,3 +202,30 @@ def test_authors_rollout_collects_alh_g_data_with_the_h_of_the_last_evaluation(n
         np.testing.assert_allclose(a, actor(s, stale).clamp(-6, 6), rtol=1e-6, atol=1e-6)
         h0 = torch.as_tensor(ckpt["hypothesis_model"]["h0"]).expand(len(s), -1)
         assert not torch.allclose(a, actor(s, h0).clamp(-6, 6), atol=1e-4)  # not the live h_0 (the default)
+
+
+def test_bias_scheme_and_time_limits(script, tmp_path):
+    """Bias scheme: zero warm-up actions from U(200, 260), so a training episode only ends by its time limit at
+    step 100; evaluation from U(0, 600). The replay buffer holds the true final observation of that step
+    (SAME_STEP autoreset), and done is set there only with --truncation-as-terminal."""
+    for truncation_as_terminal in (False, True):
+        folder = tmp_path / str(truncation_as_terminal)
+        args = tiny_args(script, folder, bias_scheme=True, total_timesteps=150, learning_starts=150,
+                         checkpoint_frequency=150, eval_frequency=150, eval_episodes=6, save_eval_states=True,
+                         save_model=False, truncation_as_terminal=truncation_as_terminal)
+        script.main(args)
+        run = run_dir_of(folder)
+        data = torch.load(run / "checkpoint.pt", weights_only=False)["replay_buffer"]["data"]
+        assert len(data["obs"]) == 150 and torch.all(data["actions"] == 0)
+        space = gym.make("MultiNormEnv-v0").observation_space
+        raw = BoundedObsScaling(space).raw(data["obs"].numpy()) if args.scale_bounded_obs else data["obs"].numpy()
+        assert np.all((raw >= 200) & (raw <= 260))
+        assert torch.equal(data["next_obs"], data["obs"])  # s' = s + 0, also at the time limit (not the reset state)
+        assert data["obs"][100] != data["obs"][99]  # a new episode started after step 100
+        expected = torch.zeros(150)
+        if truncation_as_terminal:
+            expected[99] = 1
+        assert torch.equal(data["dones"].flatten(), expected)
+        assert scalars(run)["charts/episodic_length"] == [100.0]
+        starts = [x[0, 0] for x in episode_states(np.load(run / "eval_states.npz")).values()]
+        assert len(starts) == 6 and (min(starts) < 200 or max(starts) > 260)  # evaluation from U(0, 600)

@@ -17,11 +17,12 @@ from tests.conftest import (
     ROOT,
     CommandLine,
     NaNRewardEnv,
-    episode_states,
+    adam_steps,
     field_docstrings,
     read_eval_csv,
     run_dir_of,
     scalars,
+    spy_on_plugin,
 )
 
 SCRIPT = ROOT / "cleanrl_alh" / "sac_alh.py"
@@ -42,10 +43,6 @@ def sac():
 
 def tiny_args(sac, tmp_path, **overrides):
     return sac.Args(**{**TINY, "runs_dir": str(tmp_path), **overrides})
-
-
-def adam_steps(optimizer_state):
-    return {int(s["step"]) for s in optimizer_state["state"].values()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -208,21 +205,7 @@ VARIANTS = {
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_smoke_run_on_multinorm(sac, tmp_path, monkeypatch, variant):
-    # Spies: which env the script builds (training first, then one per evaluation) and how it asks for h'.
-    made, localized = [], []
-    make_env, original_localized = sac.make_env, sac.HypothesisModel.localized
-
-    def spy_make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
-                     **kwargs):
-        made.append((model is not None, adaptive))
-        return make_env(env_id, seed, idx, capture_video, run_dir, model, adaptive, env_kwargs, **kwargs)
-
-    def spy_localized(self, *a, **kw):
-        localized.append((kw["detach"], kw["localization"]))
-        return original_localized(self, *a, **kw)
-
-    monkeypatch.setattr(sac, "make_env", spy_make_env)
-    monkeypatch.setattr(sac.HypothesisModel, "localized", spy_localized)
+    made, localized = spy_on_plugin(sac, monkeypatch)
     args = tiny_args(sac, tmp_path, checkpoint_frequency=TINY["total_timesteps"], **VARIANTS[variant])
     rows = sac.main(args)
     run = run_dir_of(tmp_path)
@@ -305,32 +288,6 @@ def test_smoke_run_on_hopper(sac, tmp_path):
     assert "losses/actor_loss" in tags and "losses/alpha_loss" in tags and "hypothesis/weak_model_loss" in tags
     saved = torch.load(run / "sac_alh.cleanrl_model", weights_only=True)
     assert saved["actor"]["fc1.weight"].shape == (64, 11 + 64) and saved["actor"]["fc_logstd.weight"].shape == (3, 64)
-
-
-@pytest.mark.parametrize("truncation_as_terminal", [False, True])
-def test_bias_scheme_and_time_limits(sac, tmp_path, truncation_as_terminal):
-    """Bias scheme: zero warm-up actions from U(200, 260), so a training episode only ends by its time
-    limit at step 100; evaluation from U(0, 600). The replay buffer holds the true final observation of
-    that step (SAME_STEP autoreset), and done is set there only with --truncation-as-terminal."""
-    args = tiny_args(sac, tmp_path, bias_scheme=True, total_timesteps=150, learning_starts=150,
-                     checkpoint_frequency=150, eval_frequency=150, eval_episodes=6, save_eval_states=True,
-                     save_model=False, truncation_as_terminal=truncation_as_terminal)
-    sac.main(args)
-    run = run_dir_of(tmp_path)
-    data = torch.load(run / "checkpoint.pt", weights_only=False)["replay_buffer"]["data"]
-    assert len(data["obs"]) == 150 and torch.all(data["actions"] == 0)
-    raw = BoundedObsScaling(gym.make("MultiNormEnv-v0").observation_space).raw(data["obs"].numpy())  # stored scaled
-    assert np.all((raw >= 200) & (raw <= 260))
-    assert torch.equal(data["next_obs"], data["obs"])  # s' = s + 0, also at the time limit (not the reset state)
-    assert data["obs"][100] != data["obs"][99]  # a new episode started after step 100
-    expected = torch.zeros(150)
-    if truncation_as_terminal:
-        expected[99] = 1
-    assert torch.equal(data["dones"].flatten(), expected)
-    assert scalars(run)["charts/episodic_length"] == [100.0]
-    states = np.load(run / "eval_states.npz")
-    starts = [x[0, 0] for x in episode_states(states).values()]
-    assert len(starts) == 6 and (min(starts) < 200 or max(starts) > 260)  # evaluation from U(0, 600)
 
 
 def test_bias_scheme_samples_training_actions_from_the_policy_after_warm_up(sac, tmp_path):

@@ -155,7 +155,9 @@ def reference_weak_model_update(model, s, a, r):
     def distance(x, h):
         spread = x.amax(dim=0) - x.amin(dim=0)
         noisy = x + torch.randn_like(x) * (model.noise_scale * spread)
-        return F.mse_loss(model.denoiser(torch.cat([noisy, h.expand(len(x), -1)], dim=1)), x)
+        recovered = model.denoiser(torch.cat([noisy, h.expand(len(x), -1)], dim=1))
+        # the authors' mean squared error over all entries, or Eq. 4's L2 norm per tuple, averaged
+        return F.mse_loss(recovered, x) if model.distance == "mse" else (recovered - x).norm(dim=-1).mean()
 
     h1 = reference_embeddings(model, x[:k]).mean(dim=0)
     h2 = normalize(reference_embeddings(model, x[k:]).mean(dim=0) + h1.detach())
@@ -170,8 +172,9 @@ def reference_weak_model_update(model, s, a, r):
     return loss.detach(), d0.detach()
 
 
-def test_weak_model_update_equals_the_reference_computation():
-    model = make_model(learning_rate=1e-2, h0_learning_rate=1e-2)
+@pytest.mark.parametrize("sigma, distance", [(1.0, "mse"), (0.37, "l2")])
+def test_weak_model_update_equals_the_reference_computation(sigma, distance):
+    model = make_model(learning_rate=1e-2, h0_learning_rate=1e-2, sigma=sigma, distance=distance)
     reference = copy.deepcopy(model)
     for step in range(5):
         s, a, r = batch(64, seed=step)
@@ -181,5 +184,7 @@ def test_weak_model_update_equals_the_reference_computation():
         loss, d0 = reference_weak_model_update(reference, s, a, r)
         assert losses["weak_model_loss"].item() == pytest.approx(loss.item(), abs=1e-5)
         assert losses["h0_distance"].item() == pytest.approx(d0.item(), abs=1e-5)
+        total = losses["distance_h1"] + losses["distance_h2"] - sigma * losses["diversity"]
+        assert losses["weak_model_loss"].item() == pytest.approx(total.item(), abs=1e-6)
     for (name, got), want in zip(model.named_parameters(), reference.parameters(), strict=True):
         torch.testing.assert_close(got, want, **TOL, msg=name)

@@ -58,9 +58,21 @@ def test_constant_h_run_saves_its_constant_and_evaluates_from_the_model_file(td3
     h = saved["actor"]["stand_in"]
     assert h.shape == (1, 64) and torch.equal(saved["qf1"]["stand_in"], h)
     assert torch.equal(saved["target_actor"]["stand_in"], h)
-    returns = td3.evaluate_model(td3.Args(evaluate_model=str(run_dir_of(tmp_path) / "td3_alh.cleanrl_model"),
-                                               eval_episodes=2, cuda=False, seed=args.seed + 7))
+    model_file = run_dir_of(tmp_path) / "td3_alh.cleanrl_model"
+    returns = td3.evaluate_model(td3.Args(evaluate_model=str(model_file), eval_episodes=2, cuda=False,
+                                          seed=args.seed + 7))
     assert len(returns) == 2 and np.isfinite(returns).all() and len(rows) == 3
+    # the evaluation reads the constant from the file: another unit h in its place gives other returns
+    other = torch.nn.functional.normalize(torch.randn(1, 64, generator=torch.Generator().manual_seed(5)), dim=1)
+    for net in ("actor", "qf1", "qf2", "target_actor", "qf1_target", "qf2_target"):
+        if "stand_in" in saved[net]:
+            saved[net]["stand_in"] = other
+    torch.save(saved, tmp_path / "other.cleanrl_model")
+    again = td3.evaluate_model(td3.Args(evaluate_model=str(model_file), eval_episodes=2, cuda=False,
+                                        seed=args.seed + 7))
+    changed = td3.evaluate_model(td3.Args(evaluate_model=str(tmp_path / "other.cleanrl_model"), eval_episodes=2,
+                                          cuda=False, seed=args.seed + 7))
+    assert np.array_equal(again, returns) and not np.array_equal(changed, returns)
 
 
 def test_a_resumed_constant_h_run_gives_the_same_evaluations(td3, tmp_path):

@@ -13,11 +13,12 @@ from cleanrl_alh.plumbing.errors import ConfigError
 from tests.conftest import (
     ROOT,
     NaNRewardEnv,
-    episode_states,
+    adam_steps,
     field_docstrings,
     read_eval_csv,
     run_dir_of,
     scalars,
+    spy_on_plugin,
 )
 
 SCRIPT = ROOT / "cleanrl_alh" / "td3_alh.py"
@@ -42,9 +43,13 @@ VARIANTS = {
 }
 
 
+CRITIC_UPDATES, ACTOR_UPDATES, WEAK_MODEL_UPDATES = 200, 100, 20  # TINY: 300 steps, 100 warm-up, d = 2, delta_mem 10
+
+
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_smoke_run_on_multinorm(td3, tmp_path, variant):
-    args = tiny_args(td3, tmp_path, **VARIANTS[variant])
+def test_smoke_run_on_multinorm(td3, tmp_path, monkeypatch, variant):
+    made, localized = spy_on_plugin(td3, monkeypatch)
+    args = tiny_args(td3, tmp_path, checkpoint_frequency=TINY["total_timesteps"], **VARIANTS[variant])
     rows = td3.main(args)
     run = run_dir_of(tmp_path)
     assert [r["step"] for r in rows] == [100, 200, 300]
@@ -54,18 +59,40 @@ def test_smoke_run_on_multinorm(td3, tmp_path, variant):
     for tag in ["losses/qf1_loss", "losses/qf2_loss", "losses/actor_loss", "losses/qf1_values", "charts/SPS",
                 "eval/episodic_return", "charts/episodic_return"]:
         assert tag in tags, tag
+
+    # gradient updates: one optimizer step per critic update, one actor step every policy_frequency
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert ckpt["script"] == "td3_alh" and ckpt["step"] == TINY["total_timesteps"]
+    assert adam_steps(ckpt["q_optimizer"]) == {CRITIC_UPDATES}
+    assert adam_steps(ckpt["actor_optimizer"]) == {ACTOR_UPDATES}
     saved = torch.load(run / "td3_alh.cleanrl_model", weights_only=True)
     assert {"actor", "qf1", "qf2", "target_actor", "qf1_target", "qf2_target"} <= set(saved)
     # targets trail the online networks after soft updates
     assert not torch.equal(saved["actor"]["fc1.weight"], saved["target_actor"]["fc1.weight"])
-    if args.hypothesis:
-        assert tags["hypothesis/h0_norm"][-1] > 0  # h_0 starts at zero: the weak model was updated
-        for tag in ["hypothesis/weak_model_loss", "hypothesis/diversity", "hypothesis/distance_h1"]:
-            assert tag in tags, tag
-        assert saved["hypothesis_model"]["h0"].norm() > 0
-        assert saved["last_eval_h"].shape == (64,)
-    else:
+    n_critic_params = len(ckpt["q_optimizer"]["param_groups"][0]["params"])
+    n_actor_params = len(ckpt["actor_optimizer"]["param_groups"][0]["params"])
+    actor, qf = td3.build_agent(args, 1, gym.make(args.env_id).action_space, "cpu")
+    if not args.hypothesis:
         assert "hypothesis_model" not in saved and not any(t.startswith("hypothesis/") for t in tags)
+        assert [with_model for with_model, _ in made] == [False] * 4 and localized == []
+        return
+    assert tags["hypothesis/h0_norm"][-1] > 0  # h_0 starts at zero: the weak model was updated
+    for tag in ["hypothesis/weak_model_loss", "hypothesis/diversity", "hypothesis/distance_h1"]:
+        assert tag in tags, tag
+    assert adam_steps(ckpt["hypothesis_optimizers"]["optimizer"]) == {WEAK_MODEL_UPDATES}
+    assert saved["hypothesis_model"]["h0"].norm() > 0
+    assert saved["last_eval_h"].shape == (64,)
+
+    # the ALH flags reach the plug-in
+    assert made[0] == (True, args.adaptive)  # ALH-a collects with the adaptive h'
+    assert made[1:] == [(True, args.adaptation)] * 3  # evaluation adapts unless --no-adaptation
+    assert set(localized) == {(args.detach, args.localization)}
+    n_encoder = len(list(td3.HypothesisModel(1, 1, hidden_dim=16).encoder.parameters()))
+    extra = 0 if args.detach else n_encoder  # no-detach: the encoder is in both optimizers
+    assert n_critic_params == len(list(qf.parameters())) + extra
+    assert n_actor_params == len(list(actor.parameters())) + extra
+    # no-detach: h' is rebuilt (the critic step changed M) for every actor step
+    assert len(localized) == CRITIC_UPDATES + (0 if args.detach else ACTOR_UPDATES)
 
 
 @pytest.mark.parametrize("variant", ["ALH-a", "plain-TD3"])
@@ -75,19 +102,6 @@ def test_smoke_run_on_hopper(td3, tmp_path, variant):
     rows = td3.main(args)
     assert [r["step"] for r in rows] == [250]
     assert "losses/actor_loss" in scalars(run_dir_of(tmp_path))
-
-
-def test_bias_scheme_trains_from_200_260_with_zero_warmup_and_evaluates_from_0_600(td3, tmp_path):
-    args = tiny_args(td3, tmp_path, bias_scheme=True, total_timesteps=100, eval_frequency=100, eval_episodes=6,
-                     save_eval_states=True, save_model=False)
-    td3.main(args)
-    run = run_dir_of(tmp_path)
-    states = np.load(run / "eval_states.npz")
-    starts = [x[0, 0] for x in episode_states(states).values()]
-    assert len(starts) == 6 and (min(starts) < 200 or max(starts) > 260)  # evaluation from U(0, 600)
-    tags = scalars(run)
-    # warm-up actions are zero: every training episode stays at its start in [200, 260] for 100 steps
-    assert tags["charts/episodic_length"] == [100.0]
 
 
 @pytest.mark.parametrize("env_id, extra", [("MultiNormEnv-v0", {}),

@@ -21,7 +21,7 @@ from cleanrl_alh.plumbing import minari_datasets
 from cleanrl_alh.plumbing.command_line import parse_command_line
 from cleanrl_alh.plumbing.errors import ConfigError
 from experiments.offline import make_datasets
-from tests.conftest import ROOT, read_eval_csv, run_dir_of, scalars
+from tests.conftest import ROOT, UNAVOIDABLE_CHECK_ENV_WARNINGS, check_env_strict, read_eval_csv, run_dir_of, scalars
 
 SCRIPT = ROOT / "cleanrl_alh" / "td3_bc_alh.py"
 DATASET = "test/hopper/tiny-v0"
@@ -187,6 +187,19 @@ def test_no_normalize_states_keeps_raw_states(bc):
     mean, std = bc.state_statistics(obs, normalize=True)
     np.testing.assert_allclose(std, obs.std(0) + 1e-3)
 
+
+
+def test_the_evaluation_env_alone_and_with_the_hypothesis_wrapper_passes_check_env(bc):
+    spec = gym.spec("Hopper-v4")
+    mean, std = np.full(11, 0.5, np.float32), np.full(11, 2.0, np.float32)
+    model = bc.HypothesisModel(11, 3, hidden_dim=16)
+    for env in (bc.make_eval_env(spec, mean, std), bc.make_eval_env(spec, mean, std, model),
+                bc.make_eval_env(spec, mean, std, model, adaptive=False)):
+        check_env_strict(env, allowed=UNAVOIDABLE_CHECK_ENV_WARNINGS, skip_render_check=True)
+    obs, _ = bc.make_eval_env(spec, mean, std, model).reset(seed=4)
+    raw, _ = gym.make(spec).reset(seed=4)
+    np.testing.assert_allclose(obs[:11], (raw - 0.5) / 2.0, rtol=1e-6)  # the training statistics, then h'
+    assert obs.shape == (11 + 64,)
 
 VARIANTS = {
     "ALH+BC": [*SMALL_HYPOTHESIS],

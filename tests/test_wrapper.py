@@ -28,6 +28,7 @@ def test_observation_space_and_reset_gives_live_h0(model):
         model.h0.mul_(2.0)  # changed after the wrapper was built: reset must read the live value
     obs, _ = env.reset(seed=0)
     np.testing.assert_array_equal(obs[1:], model.h0.detach().numpy())
+    assert obs[0] == gym.make("MultiNormEnv-v0").reset(seed=0)[0][0]  # the env's own s, then h'
     assert obs[0] == env.state[0] and env.split(obs)[0] == env.state
 
 
@@ -140,5 +141,17 @@ def test_pickled_wrapper_drops_the_model_until_set_model(model):
     with pytest.raises(RuntimeError, match="set_model"):
         copy.step(np.array([1.0], np.float32))
     copy.set_model(model)
-    copy.step(np.array([1.0], np.float32))
-    assert copy.model is model
+    # the copy goes on from the pickled h' and env state, through the model it is given: as the original does
+    for a in (1.0, -2.5):
+        np.testing.assert_array_equal(copy.step(np.array([a], np.float32))[0], env.step(np.array([a], np.float32))[0])
+
+
+def test_check_env_on_the_wrappers_other_modes(model):
+    # ALH-g's h' (adaptive=False) and h' carried over resets (--authors-rollout's evaluation)
+    check_env_strict(HypothesisObservationWrapper(gym.make("MultiNormEnv-v0"), model, adaptive=False),
+                     allowed=UNAVOIDABLE_CHECK_ENV_WARNINGS)
+    # carried over, h' after a seeded reset is the last episode's, so the same seed and action give another
+    # observation: the quirk fails check_env's determinism check by design (the wrapper's docstring says so)
+    with pytest.raises(AssertionError, match="Deterministic step observations are not equivalent"):
+        check_env_strict(HypothesisObservationWrapper(gym.make("MultiNormEnv-v0"), model, reset_hypothesis=False),
+                         allowed=UNAVOIDABLE_CHECK_ENV_WARNINGS)
