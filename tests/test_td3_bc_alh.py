@@ -213,7 +213,21 @@ VARIANTS = {
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_smoke_run_of_every_method_and_ablation(bc, tmp_path, capsys, variant):
+def test_smoke_run_of_every_method_and_ablation(bc, tmp_path, capsys, monkeypatch, variant):
+    # spies: how the script asks the plug-in for h', and whether its evaluation envs adapt h'
+    localized, adaptive = [], []
+    original_localized, make_eval_env = bc.HypothesisModel.localized, bc.make_eval_env
+
+    def spy_localized(self, *a, **kw):
+        localized.append((kw["detach"], kw["localization"]))
+        return original_localized(self, *a, **kw)
+
+    def spy_make_eval_env(*a, **kw):
+        adaptive.append(kw.get("adaptive"))
+        return make_eval_env(*a, **kw)
+
+    monkeypatch.setattr(bc.HypothesisModel, "localized", spy_localized)
+    monkeypatch.setattr(bc, "make_eval_env", spy_make_eval_env)
     args = parse(bc, tmp_path, "--save-model", *VARIANTS[variant])
     rows = bc.main(args)
     assert [r["step"] for r in rows] == [20, 40]
@@ -240,6 +254,11 @@ def test_smoke_run_of_every_method_and_ablation(bc, tmp_path, capsys, variant):
     assert ("hypothesis_model" in saved) == hypothesis
     if hypothesis:
         assert tags["hypothesis/h0_norm"][-1] > 0  # the weak model was updated
+        # the ablation flags reach the plug-in and the evaluation env
+        assert set(localized) == {(args.detach, args.localization)}
+        assert adaptive == [args.adaptation] * 2
+    else:
+        assert localized == []
     if critic:
         # targets trail the online networks after soft updates
         assert not torch.equal(saved["actor"]["fc1.weight"], saved["target_actor"]["fc1.weight"])
