@@ -65,14 +65,17 @@ def test_hidden_dim_sets_the_width_of_every_actor_and_critic_layer(script, tmp_p
     run = run_dir_of(tmp_path)
     saved = torch.load(next(run.glob("*.cleanrl_model")), weights_only=True)
     assert saved["args"]["hidden_dim"] == 24
-    critics = [k for k in ("qf1", "qf2", "qf1_target", "qf2_target") if k in saved]
-    actors = [k for k in ("actor", "target_actor") if k in saved]  # SAC has no target actor
-    for net in [*actors, *critics]:
-        weights = {k: v.shape for k, v in saved[net].items() if k.endswith("weight")}
-        assert weights["fc1.weight"][0] == 24 and weights["fc2.weight"] == (24, 24), net
-        # the actor's output heads: TD3's and DDPG's fc_mu, SAC's fc_mean and fc_logstd
-        heads = [k for k in weights if k.startswith("fc_")] if "actor" in net else ["fc3.weight"]
-        assert heads and all(weights[k][1] == 24 for k in heads), net
+    checkpoint = torch.load(run / "checkpoint.pt", weights_only=False)
+    for networks in (saved, checkpoint):  # the model file and the checkpoint that a resume reads
+        critics = [k for k in ("qf1", "qf2", "qf1_target", "qf2_target") if k in networks]
+        actors = [k for k in ("actor", "target_actor") if k in networks]  # SAC has no target actor
+        assert len(critics) >= 2 and actors
+        for net in [*actors, *critics]:
+            weights = {k: v.shape for k, v in networks[net].items() if k.endswith("weight")}
+            assert weights["fc1.weight"][0] == 24 and weights["fc2.weight"] == (24, 24), net
+            # the actor's output heads: TD3's and DDPG's fc_mu, SAC's fc_mean and fc_logstd
+            heads = [k for k in weights if k.startswith("fc_")] if "actor" in net else ["fc3.weight"]
+            assert heads and all(weights[k][1] == 24 for k in heads), net
     # --evaluate-model rebuilds the networks at the saved width (a 256-wide actor would not load)
     returns = script.evaluate_model(script.Args(evaluate_model=str(next(run.glob("*.cleanrl_model"))),
                                                      eval_episodes=1, cuda=False))
