@@ -100,24 +100,30 @@ def adam_steps(optimizer_state) -> set[int]:
     return {int(s["step"]) for s in optimizer_state["state"].values()}
 
 
+def spy_on_localized(script, monkeypatch) -> list:
+    """A list that records how an agent script asks the plug-in for h', as (detach, localization) per call."""
+    localized, original = [], script.HypothesisModel.localized
+
+    def spy(self, *a, **kw):
+        localized.append((kw["detach"], kw["localization"]))
+        return original(self, *a, **kw)
+
+    monkeypatch.setattr(script.HypothesisModel, "localized", spy)
+    return localized
+
+
 def spy_on_plugin(script, monkeypatch) -> tuple[list, list]:
-    """Lists that record which envs an agent script builds, as (with a hypothesis model, adaptive), training's
-    first and then one per evaluation, and how it asks the plug-in for h', as (detach, localization) per call."""
-    made, localized = [], []
-    make_env, original_localized = script.make_env, script.HypothesisModel.localized
+    """Lists that record which envs an online agent script builds, as (with a hypothesis model, adaptive), training's
+    first and then one per evaluation, and how it asks the plug-in for h' (spy_on_localized)."""
+    made, make_env = [], script.make_env
 
     def spy_make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
                      **kwargs):
         made.append((model is not None, adaptive))
         return make_env(env_id, seed, idx, capture_video, run_dir, model, adaptive, env_kwargs, **kwargs)
 
-    def spy_localized(self, *a, **kw):
-        localized.append((kw["detach"], kw["localization"]))
-        return original_localized(self, *a, **kw)
-
     monkeypatch.setattr(script, "make_env", spy_make_env)
-    monkeypatch.setattr(script.HypothesisModel, "localized", spy_localized)
-    return made, localized
+    return made, spy_on_localized(script, monkeypatch)
 
 
 def field_docstrings(script: Path, class_name: str = "Args") -> dict[str, str]:

@@ -69,9 +69,12 @@ def test_smoke_run_on_multinorm(td3, tmp_path, monkeypatch, variant):
     assert {"actor", "qf1", "qf2", "target_actor", "qf1_target", "qf2_target"} <= set(saved)
     # targets trail the online networks after soft updates
     assert not torch.equal(saved["actor"]["fc1.weight"], saved["target_actor"]["fc1.weight"])
-    n_critic_params = len(ckpt["q_optimizer"]["param_groups"][0]["params"])
-    n_actor_params = len(ckpt["actor_optimizer"]["param_groups"][0]["params"])
+    # the optimizers hold the networks' parameters, and M's encoder too only under no-detach
     actor, qf = td3.build_agent(args, 1, gym.make(args.env_id).action_space, "cpu")
+    n_encoder = len(list(td3.HypothesisModel(1, 1, hidden_dim=16).encoder.parameters()))
+    extra = n_encoder if args.hypothesis and not args.detach else 0
+    assert len(ckpt["q_optimizer"]["param_groups"][0]["params"]) == len(list(qf.parameters())) + extra
+    assert len(ckpt["actor_optimizer"]["param_groups"][0]["params"]) == len(list(actor.parameters())) + extra
     if not args.hypothesis:
         assert "hypothesis_model" not in saved and not any(t.startswith("hypothesis/") for t in tags)
         assert [with_model for with_model, _ in made] == [False] * 4 and localized == []
@@ -87,10 +90,6 @@ def test_smoke_run_on_multinorm(td3, tmp_path, monkeypatch, variant):
     assert made[0] == (True, args.adaptive)  # ALH-a collects with the adaptive h'
     assert made[1:] == [(True, args.adaptation)] * 3  # evaluation adapts unless --no-adaptation
     assert set(localized) == {(args.detach, args.localization)}
-    n_encoder = len(list(td3.HypothesisModel(1, 1, hidden_dim=16).encoder.parameters()))
-    extra = 0 if args.detach else n_encoder  # no-detach: the encoder is in both optimizers
-    assert n_critic_params == len(list(qf.parameters())) + extra
-    assert n_actor_params == len(list(actor.parameters())) + extra
     # no-detach: h' is rebuilt (the critic step changed M) for every actor step
     assert len(localized) == CRITIC_UPDATES + (0 if args.detach else ACTOR_UPDATES)
 

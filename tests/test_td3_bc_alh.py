@@ -21,7 +21,15 @@ from cleanrl_alh.plumbing import minari_datasets
 from cleanrl_alh.plumbing.command_line import parse_command_line
 from cleanrl_alh.plumbing.errors import ConfigError
 from experiments.offline import make_datasets
-from tests.conftest import ROOT, UNAVOIDABLE_CHECK_ENV_WARNINGS, check_env_strict, read_eval_csv, run_dir_of, scalars
+from tests.conftest import (
+    ROOT,
+    UNAVOIDABLE_CHECK_ENV_WARNINGS,
+    check_env_strict,
+    read_eval_csv,
+    run_dir_of,
+    scalars,
+    spy_on_localized,
+)
 
 SCRIPT = ROOT / "cleanrl_alh" / "td3_bc_alh.py"
 DATASET = "test/hopper/tiny-v0"
@@ -215,18 +223,12 @@ VARIANTS = {
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_smoke_run_of_every_method_and_ablation(bc, tmp_path, capsys, monkeypatch, variant):
     # spies: how the script asks the plug-in for h', and whether its evaluation envs adapt h'
-    localized, adaptive = [], []
-    original_localized, make_eval_env = bc.HypothesisModel.localized, bc.make_eval_env
-
-    def spy_localized(self, *a, **kw):
-        localized.append((kw["detach"], kw["localization"]))
-        return original_localized(self, *a, **kw)
+    localized, adaptive, make_eval_env = spy_on_localized(bc, monkeypatch), [], bc.make_eval_env
 
     def spy_make_eval_env(*a, **kw):
         adaptive.append(kw.get("adaptive"))
         return make_eval_env(*a, **kw)
 
-    monkeypatch.setattr(bc.HypothesisModel, "localized", spy_localized)
     monkeypatch.setattr(bc, "make_eval_env", spy_make_eval_env)
     args = parse(bc, tmp_path, "--save-model", *VARIANTS[variant])
     rows = bc.main(args)
