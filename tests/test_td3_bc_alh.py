@@ -254,6 +254,13 @@ def test_smoke_run_of_every_method_and_ablation(bc, tmp_path, capsys, monkeypatc
     saved = torch.load(run / "td3_bc_alh.cleanrl_model", weights_only=True)  # tensors and plain containers only
     assert ({"qf1", "qf2", "target_actor", "qf1_target", "qf2_target"} <= set(saved)) == critic
     assert ("hypothesis_model" in saved) == hypothesis
+    # every layer at --hidden-dim 16; h widens the first layers only where a hypothesis is trained (not with --bc-only)
+    h_dim = args.hypothesis_dim if hypothesis else 0
+    for net in [k for k in saved if k in ("actor", "target_actor") or k.startswith("qf")]:
+        weights = {k: tuple(v.shape) for k, v in saved[net].items() if k.endswith("weight")}
+        first = 11 + h_dim + (0 if "actor" in net else 3)  # Hopper: 11 state dimensions, 3 action dimensions
+        head = ("fc_mu.weight", (3, 16)) if "actor" in net else ("fc3.weight", (1, 16))
+        assert weights == {"fc1.weight": (16, first), "fc2.weight": (16, 16), head[0]: head[1]}, net
     if hypothesis:
         assert tags["hypothesis/h0_norm"][-1] > 0  # the weak model was updated
         # the ablation flags reach the plug-in and the evaluation env
