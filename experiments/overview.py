@@ -5,8 +5,9 @@ rate at s = 480 by 50k per agent, with Wilson 95% intervals, ours beside the aut
     python -m experiments.overview                    # docs/overview.png from the committed results
     python -m experiments.overview --out /tmp/overview.png --case-study DIR [DIR ...]
 
-It reads the committed results folders (sweep_halfcheetah-150k, sweep_hopper-200k, and the case-study folders given
-with --case-study; an agent found in several is taken from the first) and the authors' runs in
+It reads the committed results folders (sweep_halfcheetah-150k, sweep_hopper-200k, the input grid's raw TD3 and
+ALH-a in sweep_halfcheetah-150k-norm, drawn as squares, and the case-study folders given with --case-study; an agent
+found in several is taken from the first) and the authors' runs in
 experiments/reference/authors; every number it draws is in the reports of docs/mujoco.md and docs/case_study.md.
 """
 
@@ -26,6 +27,8 @@ from experiments.shared.stats import values_at, welch_interval, wilson_interval
 RESULTS = ROOT / "experiments" / "results"
 TASKS = {"HalfCheetah-v4": ("sweep_halfcheetah-150k", "HalfCheetah-v3", [50_000, 100_000, 150_000]),
          "Hopper-v4": ("sweep_hopper-200k", "Hopper-v3", [100_000, 150_000, 200_000])}
+# the same two raw arms again on ten seeds of a later revision: the figure shows whether a gap comes again
+RERUNS = {"HalfCheetah-v4": ("sweep_halfcheetah-150k-norm", "ours, input grid")}
 VARIANTS = {"td3-alh-g": "ALH-g", "td3-alh-a": "ALH-a"}
 COLOURS = {"td3-alh-g": "tab:blue", "td3-alh-a": "tab:orange"}
 CASE_STUDY_DEFAULT = [RESULTS / "case_study_controls", RESULTS / "case_study_input_scale",
@@ -87,18 +90,23 @@ def seed_counts(seeds: dict) -> str:
 
 def draw(folders: list[Path], out: Path) -> None:
     authors = mujoco_runs()
-    fig, axes = plt.subplots(1, 3, figsize=(OVERVIEW.width, 4.0), layout="constrained",
+    fig, axes = plt.subplots(1, 3, figsize=(OVERVIEW.width, 4.4), layout="constrained",
                              gridspec_kw={"width_ratios": [1, 1, 1.35]})
     for ax, (task, (folder, authors_task, steps)) in zip(axes, TASKS.items(), strict=False):
         seeds = {}  # {side: {variant: seeds}}, for the title: a sweep can be part way to its seeds
+        rerun, rerun_label = RERUNS.get(task, (None, None))
+        reruns = mujoco_differences(RESULTS / rerun, task, authors, authors_task, steps) if rerun else []
         for variant, step, ours, theirs in mujoco_differences(RESULTS / folder, task, authors, authors_task, steps):
-            x = steps.index(step) + (-0.2 if variant == "td3-alh-g" else 0.1)
-            for offset, cell, fill, who in ((0.0, ours, True, "ours"), (0.1, theirs, False, "authors'")):
+            x = steps.index(step) + (-0.25 if variant == "td3-alh-g" else 0.0)
+            again = next((r[2] for r in reruns if r[:2] == (variant, step)), None)
+            for offset, cell, fill, who, marker in ((0.0, ours, True, "ours", "o"),
+                                                    (0.1, theirs, False, "authors'", "o"),
+                                                    (0.2, again, True, rerun_label, "s")):
                 if cell is None:
                     continue
                 diff, low, high, n, n_td3 = cell
                 seeds.setdefault(who, {}).update({"td3-plain": n_td3, variant: n})
-                ax.errorbar(x + offset, diff, yerr=[[diff - low], [high - diff]], fmt="o", ms=4, capsize=2,
+                ax.errorbar(x + offset, diff, yerr=[[diff - low], [high - diff]], fmt=marker, ms=4, capsize=2,
                             color=COLOURS[variant], mfc=COLOURS[variant] if fill else "white",
                             label=f"{VARIANTS[variant]}, {who}")
         ax.axhline(0, color="0.5", lw=0.8)
@@ -107,8 +115,10 @@ def draw(folders: list[Path], out: Path) -> None:
         ax.set_xlabel("training step", fontsize=8)
         ax.tick_params(labelsize=8)
     axes[0].set_ylabel("evaluation return, 95% Welch CI", fontsize=8)
-    handles, labels = axes[1].get_legend_handles_labels()
-    unique = dict(zip(labels, handles, strict=True))
+    unique = {}
+    for ax in axes[:2]:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            unique.setdefault(label, handle)
     fig.legend(unique.values(), unique.keys(), loc="outside lower left", fontsize=7, ncols=2, frameon=False)
 
     ax = axes[2]

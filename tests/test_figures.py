@@ -15,6 +15,8 @@ from experiments.case_study import figures as case_study_figures
 from experiments.case_study import plot as plot_case_study
 from experiments.offline import figures as offline_figures
 from experiments.shared import sweep_figures
+from experiments.shared.runs import sweep_curves
+from experiments.shared.stats import values_at
 from tests.test_case_study import FAKE_RUNS, write_fake_run
 from tests.test_offline_sweep import ABLATED, CURVES, write_curves
 from tests.test_offline_sweep import write_run as write_offline_run
@@ -140,15 +142,16 @@ def test_case_study_figures_fit_their_canvas_with_the_legend_outside_the_panels(
 
 def test_the_overview_figure_of_the_committed_results_fits_its_canvas(tmp_path, figures):
     """The README's figure, drawn from the committed MuJoCo sweeps, the authors' runs and hand-made case-study runs:
-    both MuJoCo panels hold ALH-g and ALH-a, ours and theirs, and the case-study panel an arrival rate per agent."""
+    both MuJoCo panels hold ALH-g and ALH-a, ours and theirs, HalfCheetah's also the input grid's ALH-a, and the
+    case-study panel an arrival rate per agent."""
     for (agent, scheme, seed), (near_counts, ret) in FAKE_RUNS.items():
         write_fake_run(tmp_path / "results", agent, scheme, seed, near_counts, ret)
     overview.main(["--out", str(tmp_path / "overview.png"), "--case-study", str(tmp_path / "results")])
     (fig, dpi), = figures.values()
     assert_readable("overview.png", fig, dpi)
     cheetah, hopper, arrivals = fig.axes[:3]
-    for ax in (cheetah, hopper):  # 2 variants x 3 steps x ours and theirs, each a point with its interval
-        assert len(ax.containers) == 12
+    # 2 variants x 3 steps x ours and theirs, each a point with its interval; on HalfCheetah ALH-a's 3 of the input grid
+    assert [len(ax.containers) for ax in (cheetah, hopper)] == [15, 12]
     assert [t.get_text() for t in arrivals.get_yticklabels()] == ["TD3", "ALH-a"]  # the non-bias agents given
 
 
@@ -178,3 +181,21 @@ def test_the_action_figure_fits_its_canvas_with_the_legend_outside_the_panels(tm
     assert_readable("actions_non-bias.png", fig, dpi)
     titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
     assert titles[0] == "TD3 scaled\n1 at 480, 1 mostly at 240" and len(titles) == 4
+
+
+def test_the_overview_draws_the_input_grids_raw_arms_as_family_r_tests_them():
+    """HalfCheetah's squares are the input grid's raw ALH-a minus raw TD3, the differences of docs/mujoco.md's family
+    R on the committed runs (ten seeds each side), and its ALH-g, which that grid does not run, is not drawn."""
+    from experiments.mujoco.family_h import ENV
+    from experiments.shared.stats import difference_test
+
+    folder, _ = overview.RERUNS[ENV]
+    curves = sweep_curves(overview.RESULTS / folder)[ENV]
+    rows = overview.mujoco_differences(overview.RESULTS / folder, ENV, overview.mujoco_runs(), "HalfCheetah-v3",
+                                       [100_000, 150_000])
+    for variant, step, ours, _ in rows:
+        if variant == "td3-alh-g":
+            assert ours is None
+            continue
+        point, low, high, _ = difference_test(values_at(curves[variant], step), values_at(curves["td3-plain"], step))
+        assert ours == pytest.approx((point, low, high, 10, 10))
