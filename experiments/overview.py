@@ -95,13 +95,13 @@ def draw(folders: list[Path], out: Path) -> None:
     for ax, (task, (folder, authors_task, steps)) in zip(axes, TASKS.items(), strict=False):
         seeds = {}  # {side: {variant: seeds}}, for the title: a sweep can be part way to its seeds
         rerun, rerun_label = RERUNS.get(task, (None, None))
-        reruns = mujoco_differences(RESULTS / rerun, task, authors, authors_task, steps) if rerun else []
+        reruns = {(v, s): again for v, s, again, _ in
+                  (mujoco_differences(RESULTS / rerun, task, authors, authors_task, steps) if rerun else [])}
         for variant, step, ours, theirs in mujoco_differences(RESULTS / folder, task, authors, authors_task, steps):
             x = steps.index(step) + (-0.25 if variant == "td3-alh-g" else 0.0)
-            again = next((r[2] for r in reruns if r[:2] == (variant, step)), None)
             for offset, cell, fill, who, marker in ((0.0, ours, True, "ours", "o"),
                                                     (0.1, theirs, False, "authors'", "o"),
-                                                    (0.2, again, True, rerun_label, "s")):
+                                                    (0.2, reruns.get((variant, step)), True, rerun_label, "s")):
                 if cell is None:
                     continue
                 diff, low, high, n, n_td3 = cell

@@ -11,7 +11,7 @@ import sys
 
 from cleanrl_alh.plumbing.eval_csv import read_eval_csv
 from experiments.authors_tables import ALH_PAIRS, PAPER_TASKS
-from experiments.mujoco.family_h import ENV, FAMILY_R, family_table, means_table
+from experiments.mujoco.family_h import ENV, grid_tables
 from experiments.mujoco.report import TABLE1_LABELS, p_value
 from experiments.shared.authors_runs import PAPER_STEPS, authors_task, mujoco_runs
 from experiments.shared.runner import read_done
@@ -326,11 +326,10 @@ def test_mujoco_input_grid_tables_are_family_h_on_the_committed_runs():
     section = (ROOT / "docs" / "mujoco.md").read_text().split("## HalfCheetah-v4 beside a TD3 with standardised", 1)[1]
     section = section.split("\n## ")[0]
     results = ROOT / "experiments" / "results" / re.search(r"--results experiments/results/(\S+)", section).group(1)
-    curves = sweep_curves(results)[ENV]
-    family_h = family_table(curves)
-    family_r = family_table(curves, family=FAMILY_R, name="R", when="read afterwards")
+    tables = grid_tables(sweep_curves(results)[ENV], mujoco_runs())
+    family_h, family_r, _ = tables
     assert family_h.count("(10)") == 20 and family_r.count("(10)") == 4, family_h + family_r
     holm = [float(row.rsplit("|", 2)[1]) for row in family_h.split("\n\n")[0].splitlines()[2:]]
     assert len(holm) == 10 and min(holm) >= 0.05, holm
-    for table in (family_h, family_r, means_table(curves, mujoco_runs())):
+    for table in tables:
         assert table.strip() in section, f"the page's table is not the command's:\n{table}"

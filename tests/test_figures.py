@@ -13,10 +13,11 @@ from matplotlib.text import Text
 from experiments import aggregate, overview
 from experiments.case_study import figures as case_study_figures
 from experiments.case_study import plot as plot_case_study
+from experiments.mujoco.family_h import ENV
 from experiments.offline import figures as offline_figures
 from experiments.shared import sweep_figures
 from experiments.shared.runs import sweep_curves
-from experiments.shared.stats import values_at
+from experiments.shared.stats import difference_test, values_at
 from tests.test_case_study import FAKE_RUNS, write_fake_run
 from tests.test_offline_sweep import ABLATED, CURVES, write_curves
 from tests.test_offline_sweep import write_run as write_offline_run
@@ -186,9 +187,6 @@ def test_the_action_figure_fits_its_canvas_with_the_legend_outside_the_panels(tm
 def test_the_overview_draws_the_input_grids_raw_arms_as_family_r_tests_them():
     """HalfCheetah's squares are the input grid's raw ALH-a minus raw TD3, the differences of docs/mujoco.md's family
     R on the committed runs (ten seeds each side), and its ALH-g, which that grid does not run, is not drawn."""
-    from experiments.mujoco.family_h import ENV
-    from experiments.shared.stats import difference_test
-
     folder, _ = overview.RERUNS[ENV]
     curves = sweep_curves(overview.RESULTS / folder)[ENV]
     rows = overview.mujoco_differences(overview.RESULTS / folder, ENV, overview.mujoco_runs(), "HalfCheetah-v3",

@@ -70,17 +70,21 @@ def means_table(curves: dict, authors: dict | None, steps=STEPS) -> str:
     return "\n".join([*lines, "", footnote]) + "\n"
 
 
+def grid_tables(curves: dict, authors: dict | None) -> list[str]:
+    """The page's tables of the grid: family H, and once there are runs, family R and the means."""
+    if not curves:
+        return [family_table(curves)]
+    return [family_table(curves), family_table(curves, family=FAMILY_R, name="R", when="read afterwards"),
+            means_table(curves, authors)]
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="python -m experiments.mujoco.family_h", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", type=Path, required=True)
     parser.add_argument("--out", type=Path, default=None, help="a markdown file to write (default: print)")
     opts = parser.parse_args(argv)
-    curves = sweep_curves(opts.results).get(ENV, {})
-    text = family_table(curves)
-    if curves:
-        text += "\n" + family_table(curves, family=FAMILY_R, name="R", when="read afterwards") + "\n"
-        text += means_table(curves, mujoco_runs())
+    text = "\n".join(grid_tables(sweep_curves(opts.results).get(ENV, {}), mujoco_runs()))
     if opts.out is None:
         print(text, end="")
     else:
