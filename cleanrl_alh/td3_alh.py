@@ -14,7 +14,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from alh_wrappers import HypothesisModel, HypothesisObservationWrapper, split_observation, stand_in_hypothesis
+from alh_wrappers import HypothesisModel, HypothesisObservationWrapper, split_observation
+from alh_wrappers.stand_in import FOLDED, bias_step_factor, fold_into_bias, stand_in_hypothesis
 from cleanrl_alh.plumbing.checkpoints import hypothesis_checkpoint, resume_training, snapshot_envs
 from cleanrl_alh.plumbing.checks import check_model_evaluation, check_online_args, mini_batch_size
 from cleanrl_alh.plumbing.command_line import one_sentence_errors, parse_command_line
@@ -106,9 +107,10 @@ class Args(RunArgs):
     """denoising noise std, as a fraction of each dimension's range within the set"""
     hypothesis_distance: Literal["mse", "l2"] = "mse"
     """D(o, h): 'mse' (the authors' code) or 'l2' (the paper's Eq. 4)"""
-    stand_in_hypothesis: Literal["none", "zero", "constant"] = "none"
+    stand_in_hypothesis: Literal["none", "zero", "constant", "start-only", "bias-step"] = "none"
     """plain TD3 (--no-hypothesis) given ALH's input width, fed 'zero' (h = 0) or 'constant' (one random unit h from
-    --seed at every call): the controls of docs/case_study.md"""
+    --seed at every call); 'start-only': plain width, started as 'constant' (W_h h folded into the first biases);
+    'bias-step': start-only, those biases' learning rate times 1 + sum |h_i| (the controls of docs/case_study.md)"""
     bias_scheme: bool = False
     """MultiNormEnv: training starts in U(200, 260), zero warm-up actions, no exploration noise; evaluation U(0, 600)"""
 
@@ -264,12 +266,40 @@ def twin_q_min(qf1, qf2, h, device, scaling=None):  # ALH: h
     return value_reader(lambda s, a, hs: torch.min(qf1(s, a, hs), qf2(s, a, hs)), h, device, scaling)  # ALH
 
 
+def folded(actor, qf, obs_dim, action_space, hidden_dim):
+    """--stand-in-hypothesis start-only, bias-step: plain-width copies of a constant-h actor and critics that compute
+    the same functions, each first layer's W_h h folded into its bias and W_h dropped."""
+    constant, columns = actor.stand_in, slice(obs_dim, obs_dim + actor.stand_in.shape[1])
+    with torch.random.fork_rng(devices=[]):  # drawing the copies' weights would shift the constant-h agent's stream
+        plain_actor = Actor(obs_dim, action_space, 0, hidden_dim)
+        plain_qf = TwinQNetwork(obs_dim, action_space.shape[0], 0, hidden_dim)
+    actor_fc1 = fold_into_bias(actor.fc1.weight.detach(), actor.fc1.bias.detach(), columns, constant)
+    qf_fc1 = fold_into_bias(qf.fc1_weight.detach(), qf.fc1_bias.detach(), columns, constant)
+    actor_state = {k: v for k, v in actor.state_dict().items() if k != "stand_in"}
+    plain_actor.load_state_dict({**actor_state, "fc1.weight": actor_fc1[0], "fc1.bias": actor_fc1[1]})
+    qf_state = {k: v for k, v in qf.state_dict().items() if k != "stand_in"}
+    plain_qf.load_state_dict({**qf_state, "fc1_weight": qf_fc1[0], "fc1_bias": qf_fc1[1]})
+    return plain_actor, plain_qf
+
+
 def build_agent(args, obs_dim, action_space, device):
     stand_in = stand_in_hypothesis(args.stand_in_hypothesis, args.hypothesis_dim, args.seed)  # ALH: a control's h
     h_dim = args.hypothesis_dim if args.hypothesis or stand_in is not None else 0  # ALH
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim, stand_in).to(device)  # ALH: h's width
-    qf = TwinQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim, stand_in).to(device)  # ALH: h's width
-    return actor, qf
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim, stand_in)  # ALH: h's width
+    qf = TwinQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim, stand_in)  # ALH: h's width
+    if args.stand_in_hypothesis in FOLDED:  # ALH: the start-only controls, drawn as the constant-h agent
+        actor, qf = folded(actor, qf, obs_dim, action_space, args.hidden_dim)  # ALH
+    return actor.to(device), qf.to(device)
+
+
+def adam_groups(params, first_bias, args):
+    """Adam's parameter groups: all at --learning-rate, but with --stand-in-hypothesis bias-step the first layer's
+    bias at k = 1 + sum |h_i| times it, the rate at which W_h h + b moves in the constant-h agent."""
+    if args.stand_in_hypothesis != "bias-step":
+        return [{"params": params}]
+    k = bias_step_factor(stand_in_hypothesis("constant", args.hypothesis_dim, args.seed))  # ALH: its constant h
+    rest = [p for p in params if p is not first_bias]
+    return [{"params": rest}, {"params": [first_bias], "lr": k * args.learning_rate}]
 
 
 def main(args: Args):
@@ -317,8 +347,10 @@ def main(args: Args):
     qf_target.load_state_dict(qf.state_dict())
     # ALH: the --no-detach ablation: the actor's and the critics' losses also train M's encoder
     encoder = list(model.encoder.parameters()) if model is not None and not args.detach else []  # ALH
-    q_optimizer = torch.optim.Adam(list(qf.parameters()) + encoder, lr=args.learning_rate, fused=fused)  # ALH: encoder
-    actor_optimizer = torch.optim.Adam(list(actor.parameters()) + encoder, lr=args.learning_rate, fused=fused)  # ALH
+    q_params = adam_groups(list(qf.parameters()) + encoder, qf.fc1_bias, args)  # ALH: encoder
+    q_optimizer = torch.optim.Adam(q_params, lr=args.learning_rate, fused=fused)
+    actor_params = adam_groups(list(actor.parameters()) + encoder, actor.fc1.bias, args)  # ALH: encoder
+    actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=fused)
     online = list(qf.parameters()) + list(actor.parameters())
     targets = list(qf_target.parameters()) + list(target_actor.parameters())
 

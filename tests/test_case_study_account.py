@@ -68,3 +68,32 @@ def test_a_results_root_that_is_not_there_is_one_sentence(tmp_path, capsys):
     with pytest.raises(SystemExit):
         account.main(["--results-root", str(tmp_path / "missing"), "--out", str(tmp_path / "out")])
     assert "there is no folder at" in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def test_test_d_and_family_b_with_their_sides_and_holm(tmp_path):
+    root = tmp_path / "results"
+    fresh = range(31, 35)
+    fake_arm(root, "case_study_test_d", "td3-constant-h-scaled", {31, 32, 33}, seeds=fresh)
+    fake_arm(root, "case_study_confirm", "td3-scaled", {31}, seeds=fresh)
+    fake_arm(root, "case_study_confirm", "alh-a-scaled-m-raw", {31, 32, 33, 34}, seeds=fresh)
+    fake_arm(root, "case_study_raw_rerun", "td3", set())
+    fake_arm(root, "case_study_width", "td3-constant-h", {1, 2})
+    fake_arm(root, "case_study_bias_controls", "td3-start-only", {1, 2, 3, 4})
+    account.main(["--results-root", str(root), "--parts", "d", "b", "--out", str(tmp_path / "out")])
+    page = (tmp_path / "out" / "account.md").read_text()
+    # D1: 3/4 against 1/4, one-sided; D2: 3/4 against 4/4, two-sided; Holm over the two
+    d1 = stats.fisher_exact([[3, 1], [1, 3]], alternative="greater").pvalue
+    d2 = stats.fisher_exact([[3, 1], [4, 0]]).pvalue
+    holm = sorted([(d1, 2 * d1), (d2, 2 * d2)])
+    holm_d = {holm[0][0]: min(1, holm[0][1]), holm[1][0]: min(1, max(holm[0][1], holm[1][0]))}
+    assert ("| TD3, constant h, scaled | TD3 scaled | a constant extra input, and the width (scaled networks) "
+            "| 31-34 | 3/4 ") in page
+    assert f"| one-sided | {d1:.3f} | {holm_d[d1]:.3f} |" in page
+    assert f"| two-sided | {d2:.3f} | {holm_d[d2]:.3f} |" in page
+    assert "2 of the 2 comparisons of family D" in page
+    # family B: only start-only has runs (B1: 4/4 against 0/4, B2: 4/4 against 2/4), Holm over those two
+    b1, b2 = stats.fisher_exact([[4, 0], [0, 4]]).pvalue, stats.fisher_exact([[4, 0], [2, 2]]).pvalue
+    assert "| TD3, start-only | TD3 | " in page and "| 1-4 | 4/4 " in page
+    assert f"| two-sided | {b1:.3f} | {min(1, 2 * b1):.3f} |" in page
+    assert f"| two-sided | {b2:.3f} | {max(min(1, 2 * b1), b2):.3f} |" in page
+    assert "2 of the 4 comparisons of family B" in page and "No comparison of family BS has runs" in page

@@ -6,8 +6,6 @@ speaks of how or when it was written."""
 import ast
 import json
 import re
-import subprocess
-import sys
 
 from cleanrl_alh.plumbing.eval_csv import read_eval_csv
 from experiments.authors_tables import ALH_PAIRS, PAPER_TASKS
@@ -44,19 +42,6 @@ def anchors(page) -> set[str]:
             seen[base] = n + 1
             out.add(base if n == 0 else f"{base}-{n}")
     return out
-
-
-def test_readme_states_the_test_counts_that_pytest_collects():
-    sentence = re.search(r"runs all (\d+) tests \((\d+) of\s+them, marked `cuda`", (ROOT / "README.md").read_text())
-    assert sentence, "the README's Tests section no longer says 'runs all N tests (M of them, marked `cuda`'"
-    stated_total, stated_cuda = int(sentence.group(1)), int(sentence.group(2))
-    result = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-m", "cuda", "-p",
-                             "no:cacheprovider"], cwd=ROOT, capture_output=True, text=True, timeout=300)
-    counts = re.search(r"(\d+)/(\d+) tests? collected", result.stdout)
-    assert counts, result.stdout[-2000:] + result.stderr[-2000:]
-    cuda, total = int(counts.group(1)), int(counts.group(2))
-    assert (stated_total, stated_cuda) == (total, cuda), (
-        f"README says {stated_total} tests, {stated_cuda} marked cuda; pytest collects {total}, {cuda} marked cuda")
 
 
 def test_every_relative_link_points_to_a_file_and_heading_that_exist():

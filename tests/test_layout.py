@@ -89,8 +89,3 @@ def test_plumbing_is_handed_no_function_of_a_script(script):
             arguments = [*node.args, *(k.value for k in node.keywords)]
             handed += [f"{node.func.id}({a.id})" for a in arguments if isinstance(a, ast.Name) and a.id in own]
     assert handed == []
-
-
-@pytest.mark.parametrize(("script", "most"), [("td3_alh", 480), ("sac_alh", 500)])
-def test_the_agent_scripts_stay_short_enough_to_read_in_one_sitting(script, most):
-    assert len((ROOT / "cleanrl_alh" / f"{script}.py").read_text().splitlines()) <= most

@@ -75,8 +75,9 @@ def test_constant_h_run_saves_its_constant_and_evaluates_from_the_model_file(td3
     assert np.array_equal(again, returns) and not np.array_equal(changed, returns)
 
 
-def test_a_resumed_constant_h_run_gives_the_same_evaluations(td3, tmp_path):
-    common = dict(hypothesis=False, stand_in_hypothesis="constant", total_timesteps=400, learning_starts=150,
+@pytest.mark.parametrize("kind", ["constant", "bias-step"])
+def test_a_resumed_stand_in_run_gives_the_same_evaluations(td3, tmp_path, kind):
+    common = dict(hypothesis=False, stand_in_hypothesis=kind, total_timesteps=400, learning_starts=150,
                   save_model=False)
     td3.main(tiny_args(td3, tmp_path / "full", **common))
     td3.main(tiny_args(td3, tmp_path / "half", **{**common, "total_timesteps": 250, "checkpoint_frequency": 250}))
@@ -104,3 +105,112 @@ def test_the_plug_in_s_stand_ins_are_none_zero_or_one_seeded_unit_vector_that_le
     assert h.shape == (1, 8) and torch.linalg.vector_norm(h).item() == pytest.approx(1.0, abs=1e-6)
     assert torch.equal(h, stand_in_hypothesis("constant", 8, seed=3))
     assert not torch.equal(h, stand_in_hypothesis("constant", 8, seed=4))
+
+
+@pytest.mark.parametrize("kind", ["start-only", "bias-step"])
+def test_the_folded_controls_start_as_the_constant_h_agent_of_the_seed_at_plain_width(td3, tmp_path, kind):
+    const_actor, const_qf = built(td3, tmp_path, stand_in_hypothesis="constant")
+    after_constant = torch.rand(3)  # the global stream after the constant-h agent's draws
+    actor, qf = built(td3, tmp_path, stand_in_hypothesis=kind)
+    assert torch.equal(torch.rand(3), after_constant)  # the folded copies drew nothing of their own
+    assert actor.fc1.weight.shape == (256, 1) and qf.fc1_weight.shape == (2, 256, 2)
+    assert actor.stand_in is None and qf.stand_in is None
+    s, a = torch.rand(7, 1) * 600, torch.rand(7, 1) * 12 - 6
+    with torch.no_grad():
+        torch.testing.assert_close(actor(s), const_actor(s))
+        torch.testing.assert_close(qf(s, a), const_qf(s, a))
+        torch.testing.assert_close(qf.q2(s, a), const_qf.q2(s, a))
+        # the folded bias is W_h h + b; every other weight is the constant-h agent's
+        h = const_actor.stand_in[0]
+        torch.testing.assert_close(actor.fc1.bias, const_actor.fc1.bias + const_actor.fc1.weight[:, 1:] @ h)
+        assert torch.equal(qf.fc1_weight, const_qf.fc1_weight[:, :, [0, 65]])
+        assert torch.equal(actor.fc2.weight, const_actor.fc2.weight) and torch.equal(qf.fc3_bias, const_qf.fc3_bias)
+
+
+def test_bias_step_gives_the_first_biases_k_times_the_learning_rate_and_start_only_does_not(td3, tmp_path,
+                                                                                               monkeypatch):
+    made = []
+    real_adam = torch.optim.Adam
+    monkeypatch.setattr(td3.torch.optim, "Adam", lambda *a, **kw: made.append(real_adam(*a, **kw)) or made[-1])
+    for kind in ("start-only", "bias-step"):
+        made.clear()
+        rows = td3.main(tiny_args(td3, tmp_path / kind, hypothesis=False, stand_in_hypothesis=kind, save_model=True))
+        assert [r["step"] for r in rows] == [100, 200, 300]
+        q_optimizer, actor_optimizer = made
+        lrs = [[g["lr"] for g in opt.param_groups] for opt in (q_optimizer, actor_optimizer)]
+        if kind == "start-only":
+            assert lrs == [[3e-4], [3e-4]]
+            continue
+        from alh_wrappers import stand_in_hypothesis
+
+        k = 1 + float(stand_in_hypothesis("constant", 64, seed=1).abs().sum())
+        assert 4 < k < 10  # about 1 + 64 * E|N(0, 1/64)| = 1 + 8 sqrt(2 / pi)
+        assert lrs == [[3e-4, pytest.approx(k * 3e-4)], [3e-4, pytest.approx(k * 3e-4)]]
+        assert [p.shape for p in q_optimizer.param_groups[1]["params"]] == [(2, 256)]
+        assert [p.shape for p in actor_optimizer.param_groups[1]["params"]] == [(256,)]
+    # the model file is a plain TD3's: its actor evaluates like any other
+    model_file = run_dir_of(tmp_path / "bias-step") / "td3_alh.cleanrl_model"
+    saved = torch.load(model_file, weights_only=True)
+    assert saved["actor"]["fc1.weight"].shape == (256, 1) and "stand_in" not in saved["actor"]
+    returns = td3.evaluate_model(td3.Args(evaluate_model=str(model_file), eval_episodes=2, cuda=False, seed=8))
+    assert len(returns) == 2 and np.isfinite(returns).all()
+
+
+def train_both_ways(bias_rate_factor: float, steps: int = 3000):
+    """A layer fed [x, h] with h constant, and its folded copy whose bias learns at ``bias_rate_factor`` times Adam's
+    rate, trained side by side on one regression: (largest difference of the effective first-layer biases, of the
+    weights on x, of the outputs; how far the effective bias moved)."""
+    from alh_wrappers.stand_in import fold_into_bias, stand_in_hypothesis
+
+    torch.manual_seed(0)
+    d_x, d_h, width, lr = 3, 64, 16, 1e-3
+    h, columns = stand_in_hypothesis("constant", d_h, seed=11), slice(d_x, d_x + d_h)
+    wide = torch.nn.Sequential(torch.nn.Linear(d_x + d_h, width), torch.nn.Tanh(), torch.nn.Linear(width, 1))
+    narrow = torch.nn.Sequential(torch.nn.Linear(d_x, width), torch.nn.Tanh(), torch.nn.Linear(width, 1))
+    with torch.no_grad():
+        weight, start_bias = fold_into_bias(wide[0].weight, wide[0].bias, columns, h)
+        narrow[0].weight.copy_(weight)
+        narrow[0].bias.copy_(start_bias)
+        narrow[2].load_state_dict(wide[2].state_dict())
+    wide_opt = torch.optim.Adam(wide.parameters(), lr=lr)
+    rest = [p for p in narrow.parameters() if p is not narrow[0].bias]
+    narrow_opt = torch.optim.Adam([{"params": rest}, {"params": [narrow[0].bias], "lr": bias_rate_factor * lr}], lr=lr)
+    x = torch.randn(256, d_x)
+    y = torch.sin(3 * x[:, :1]) + x[:, 1:2] * x[:, 2:3]
+    wide_x = torch.cat([x, h.expand(len(x), -1)], 1)
+    for _ in range(steps):
+        for net, opt, inputs in ((wide, wide_opt, wide_x), (narrow, narrow_opt, x)):
+            opt.zero_grad()
+            torch.nn.functional.mse_loss(net(inputs), y).backward()
+            opt.step()
+    with torch.no_grad():
+        effective_bias = fold_into_bias(wide[0].weight, wide[0].bias, columns, h)[1]
+        return ((narrow[0].bias - effective_bias).abs().max().item(),
+                (narrow[0].weight - wide[0].weight[:, :d_x]).abs().max().item(),
+                (narrow(x) - wide(wide_x)).abs().max().item(), (effective_bias - start_bias).abs().max().item())
+
+
+def test_a_folded_bias_at_k_times_adam_s_rate_follows_the_constant_h_layer_for_thousands_of_steps():
+    """The reason for bias-step: under Adam, W_h h + b moves k = 1 + sum |h_i| times as far as b alone, so the two
+    layers stay together (up to Adam's epsilon and float32 rounding), and at Adam's usual rate they part."""
+    from alh_wrappers.stand_in import bias_step_factor, stand_in_hypothesis
+
+    k = bias_step_factor(stand_in_hypothesis("constant", 64, seed=11))
+    bias_gap, weight_gap, output_gap, moved = train_both_ways(k)
+    assert moved > 1.0  # the effective biases travelled far ...
+    assert bias_gap < 1e-3 * moved and weight_gap < 5e-3 and output_gap < 1e-2  # ... and together
+    usual_bias_gap, usual_weight_gap, usual_output_gap, _ = train_both_ways(1.0)
+    assert usual_bias_gap > 100 * bias_gap and usual_weight_gap > 100 * weight_gap and usual_output_gap > 0.1
+
+
+def test_fold_into_bias_keeps_the_other_columns_of_one_or_stacked_layers():
+    from alh_wrappers.stand_in import fold_into_bias
+
+    weight = torch.arange(2 * 3 * 5, dtype=torch.float32).reshape(2, 3, 5)
+    bias = torch.ones(2, 3)
+    h = torch.tensor([[1.0, -2.0]])
+    kept, folded = fold_into_bias(weight, bias, slice(1, 3), h)
+    assert torch.equal(kept, weight[:, :, [0, 3, 4]])
+    assert torch.equal(folded, bias + weight[:, :, 1] - 2 * weight[:, :, 2])
+    kept_one, folded_one = fold_into_bias(weight[0], bias[0], slice(1, 3), h)
+    assert torch.equal(kept_one, kept[0]) and torch.equal(folded_one, folded[0])

@@ -6,11 +6,15 @@ width, and the best arm on fresh seeds"), from the committed grids, as account.m
 - the planned test C: scaled ALH-a with M raw against scaled TD3 on the fresh seeds 31 to 90, one-sided Fisher
   exact at 0.05, and the pooled 90 seeds as a description;
 - for every pair of arms run on the same seeds, how many arriving seeds they share;
+- the planned test D (a constant h on scaled networks against test C's arms on seeds 31 to 90, Holm over 2) and
+  family B (start-only and bias-step TD3 against raw TD3 and the constant h, Holm over 4; family BS the same on
+  scaled networks);
 - what each measured arm's hypothesis carries (hypothesis_measures.json of measures.py): the median and
   range over seeds of every measure, and one panel a measure.
 
     python -m experiments.case_study.account --out experiments/results/case_study_width/figures
     python -m experiments.case_study.account --parts measures --out experiments/results/case_study_measures/figures
+    python -m experiments.case_study.account --parts d b --out experiments/results/case_study_test_d/figures
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from experiments.shared.runner import ROOT
 from experiments.shared.stats import fisher_one_sided, fisher_two_sided, holm_table, p_text, wilson_interval
 
 BUDGET = 50_000
-PARTS = ("w", "c", "shared", "measures")
+PARTS = ("w", "c", "shared", "measures", "d", "b")
 # arm -> (results folder under --results-root, agent): every arm of family W and the pairs it shares seeds with
 ARMS = {"td3": ("case_study_raw_rerun", "td3"), "alh-g": ("case_study_raw_rerun", "alh-g"),
         "alh-a": ("case_study_raw_rerun", "alh-a"), "td3-scaled": ("case_study_input_scale", "td3-scaled"),
@@ -45,6 +49,21 @@ FAMILY_W = [("td3-zero-h", "td3", "the initial weights' scale (input width); the
             ("alh-a-scaled-m-raw", "td3-constant-h-scaled", "a hypothesis from M on raw states against a constant "
              "one (scaled networks)")]
 CONFIRM = ("case_study_confirm", "alh-a-scaled-m-raw", "td3-scaled")  # test C: folder, arm, against
+# families D and B ("The constant input taken apart"): arm -> (folder, agent), then (arm, against, sides, what differs)
+FRESH = {"td3-constant-h-scaled": ("case_study_test_d", "td3-constant-h-scaled"),
+         "td3-scaled": ("case_study_confirm", "td3-scaled"),
+         "alh-a-scaled-m-raw": ("case_study_confirm", "alh-a-scaled-m-raw")}
+FAMILY_D = [("td3-constant-h-scaled", "td3-scaled", "one-sided", "a constant extra input, and the width (scaled "
+             "networks)"),
+            ("td3-constant-h-scaled", "alh-a-scaled-m-raw", "two-sided", "a constant h against a hypothesis from M "
+             "on raw states (scaled networks)")]
+CONTROLS = {f"td3-{kind}{scale}": ("case_study_bias_controls", f"td3-{kind}{scale}")
+            for scale in ("", "-scaled") for kind in ("start-only", "bias-step")}
+FAMILY_B = [("td3-start-only", "td3", "two-sided", "the constant h's start: first layers' initial weights and biases"),
+            ("td3-start-only", "td3-constant-h", "two-sided", "W_h h learning as a second bias, k times as fast"),
+            ("td3-bias-step", "td3", "two-sided", "the start, and a first-layer bias k times as fast"),
+            ("td3-bias-step", "td3-constant-h", "two-sided", "nothing, if Adam's account holds")]
+FAMILY_BS = [(f"{a}-scaled", f"{b}-scaled", sides, what) for a, b, sides, what in FAMILY_B]
 # (folder, agent): the measured arms, in the table's order
 MEASURED = [("case_study_measures", "alh-g"), ("case_study_measures", "alh-a-scaled"),
             ("case_study_measures", "alh-a-scaled-m-raw"), ("case_study_confirm", "alh-a-scaled-m-raw")]
@@ -94,6 +113,33 @@ def family_w_table(arms: dict[str, list[dict]]) -> str:
                 f"{BUDGET // 1000}k; p: two-sided Fisher exact test; Holm: adjusted over the {len(rows)} here (a "
                 "comparison holds where it is below 0.05).")
     return holm_table(header, rows, ps, footnote)
+
+
+def planned_family_table(name: str, family, arms: dict[str, list[dict]]) -> str:
+    """A planned family of arrival comparisons ((arm, against, 'one-sided' or 'two-sided', what differs)) whose two
+    arms both have runs, Fisher exact as each says, with the Holm-adjusted p over those comparisons."""
+    rows, ps = [], []
+    for a, b, sides, what in family:
+        if not (arms.get(a) and arms.get(b)):
+            continue
+        ka, na, kb, nb = len(arrived(arms[a])), len(arms[a]), len(arrived(arms[b])), len(arms[b])
+        test = fisher_one_sided if sides == "one-sided" else fisher_two_sided
+        ps.append(test(ka, na, kb, nb))
+        seeds = sorted({r["seed"] for r in arms[a]})
+        rows.append(f"| {LABELS[arm_agent(a)]} | {LABELS[arm_agent(b)]} | {what} | {seeds[0]}-{seeds[-1]} "
+                    f"| {rate(ka, na)} | {rate(kb, nb)} | {sides} ")
+    if not rows:
+        return f"No comparison of family {name} has runs of both its arms yet.\n"
+    header = "| arm | against | what differs | seeds | arm arrived [95% Wilson] | other arrived | test | p | Holm |"
+    footnote = (f"{len(rows)} of the {len(family)} comparisons of family {name}, planned before the runs; arrival by "
+                f"{BUDGET // 1000}k; p: Fisher exact test, as the test column says ('one-sided': the arm arrives more "
+                f"often); Holm: adjusted over the {len(rows)} here (a comparison holds where it is below 0.05).")
+    return holm_table(header, rows, ps, footnote)
+
+
+def arm_agent(arm: str) -> str:
+    """The agent an arm of a family runs (its LABELS key)."""
+    return {**ARMS, **FRESH, **CONTROLS}[arm][1]
 
 
 def confirmation_table(root: Path, arms: dict[str, list[dict]]) -> str:
@@ -202,11 +248,18 @@ def main(argv=None):
         parser.error(f"there is no folder at {opts.results_root}; give the folder that holds the case study's results "
                      "folders (experiments/results)")
     arms = {name: runs_of(opts.results_root, folder, agent) for name, (folder, agent) in ARMS.items()}
+    fresh = {name: runs_of(opts.results_root, folder, agent) for name, (folder, agent) in FRESH.items()}
+    controls = {**arms, **{name: runs_of(opts.results_root, *where) for name, where in CONTROLS.items()}}
     measured = {key: measures_of(opts.results_root, *key) for key in MEASURED}
     sections = {"w": ("Family W: a plain agent given ALH's input width", lambda: family_w_table(arms)),
                 "c": ("Test C: the best arm on fresh seeds", lambda: confirmation_table(opts.results_root, arms)),
                 "shared": ("Arriving seeds that two arms share", lambda: shared_table(arms)),
-                "measures": ("What the hypothesis carries", lambda: measures_table(measured))}
+                "measures": ("What the hypothesis carries", lambda: measures_table(measured)),
+                "d": ("Test D: a constant h on test C's fresh seeds",
+                      lambda: planned_family_table("D", FAMILY_D, fresh)),
+                "b": ("Family B: the constant input taken apart",
+                      lambda: "\n".join(planned_family_table(n, f, controls) for n, f in (("B", FAMILY_B),
+                                                                                            ("BS", FAMILY_BS))))}
     write_report(opts.out / "account.md", "\n".join(f"## {sections[p][0]}\n\n{sections[p][1]()}" for p in opts.parts))
     drawn = "measures" in opts.parts and any(measured.values())
     if drawn:

@@ -7,7 +7,9 @@ sac_alh.py with --no-scale-bounded-obs (raw s); alh-g-scaled-m-raw, alh-a-scaled
 alh-g-scaled, alh-a-scaled and alh-a with the hypothesis model on the other states than the networks
 (--hypothesis-input-scale); alh-g-no-localization-no-adaptation[-scaled] and alh-a-no-adaptation[-scaled] are
 controls with those ablation flags; td3-zero-h and td3-constant-h (and their -scaled) are plain TD3 given ALH's
-input width (--stand-in-hypothesis zero or constant). The agent's name is in its run folder and done.json, its
+input width (--stand-in-hypothesis zero or constant), td3-start-only and td3-bias-step (and their -scaled) plain TD3
+started as td3-constant-h, its first biases learning at the usual rate or at 1 + sum |h_i| times it
+(--stand-in-hypothesis start-only or bias-step). The agent's name is in its run folder and done.json, its
 flags in its argv.
 
     python -m experiments.case_study.run                  # the default budget: 5 seeds, 50k steps
@@ -67,6 +69,10 @@ BASE_AGENTS = {"td3": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--adaptive"],
                # plain TD3 given ALH's input width: the d_H extra inputs get h = 0, or one fixed random unit vector
                "td3-zero-h": ["--no-hypothesis", "--stand-in-hypothesis", "zero"],
                "td3-constant-h": ["--no-hypothesis", "--stand-in-hypothesis", "constant"],
+               # plain TD3 of plain width started as td3-constant-h (W_h h folded into the first biases), and the same
+               # with those biases learning 1 + sum |h_i| times as fast: the constant input taken apart
+               "td3-start-only": ["--no-hypothesis", "--stand-in-hypothesis", "start-only"],
+               "td3-bias-step": ["--no-hypothesis", "--stand-in-hypothesis", "bias-step"],
                "sac": ["--no-hypothesis"], "sac-alh-g": [], "sac-alh-a": ["--adaptive"]}
 # The input scale each agent's script does not default to, as an agent of its own whose folder, done.json and
 # argv say so: td3_alh.py feeds raw states by default (the authors'), sac_alh.py scaled ones (docs/design.md).

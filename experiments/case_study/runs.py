@@ -29,7 +29,9 @@ LABELS = {"td3": "TD3", "alh-g": "ALH-g", "alh-a": "ALH-a", "sac": "SAC", "sac-a
           "alh-a-no-adaptation": "ALH-a fixed h0", "alh-a-no-adaptation-scaled": "ALH-a fixed h0 scaled",
           "alh-g-scaled-m-raw": "ALH-g scaled, M raw", "alh-a-scaled-m-raw": "ALH-a scaled, M raw",
           "alh-a-m-scaled": "ALH-a, M scaled", "td3-zero-h": "TD3, h = 0", "td3-constant-h": "TD3, constant h",
-          "td3-zero-h-scaled": "TD3, h = 0, scaled", "td3-constant-h-scaled": "TD3, constant h, scaled"}
+          "td3-zero-h-scaled": "TD3, h = 0, scaled", "td3-constant-h-scaled": "TD3, constant h, scaled",
+          "td3-start-only": "TD3, start-only", "td3-bias-step": "TD3, bias-step",
+          "td3-start-only-scaled": "TD3, start-only, scaled", "td3-bias-step-scaled": "TD3, bias-step, scaled"}
 # "Near the global maximum": the band of the authors' state histograms (99 bins over [-10, 610]) whose bin
 # centres lie within 30 of 480, i.e. s in [447.17, 509.80), so that our fractions and those of the authors'
 # published runs mean the same thing.
