@@ -158,6 +158,8 @@ def parse_args(argv=None):
                              "offline-small: every dataset)")
     parser.add_argument("--namespace", help="offline: replace the datasets' namespace, e.g. mujoco for Minari's")
     parser.add_argument("--seeds", type=int)
+    parser.add_argument("--first-seed", type=int, default=1,
+                        help="the first seed (seeds first-seed, first-seed + 1, ...): fresh seeds for a planned test")
     parser.add_argument("--total-timesteps", type=int, help="environment steps (online) or gradient steps (offline)")
     parser.add_argument("--eval-frequency", type=int)
     parser.add_argument("--eval-episodes", type=int)
@@ -183,7 +185,7 @@ def parse_args(argv=None):
     if opts.checkpoint_frequency is None:
         opts.checkpoint_frequency = DEFAULT_CHECKPOINT_FREQUENCY
     opts.results = opts.results or ROOT / "experiments" / "results" / f"sweep_{opts.preset}"
-    for name in ("seeds", "total_timesteps", "eval_frequency", "eval_episodes", "jobs", "cpus_per_run",
+    for name in ("seeds", "first_seed", "total_timesteps", "eval_frequency", "eval_episodes", "jobs", "cpus_per_run",
                  "checkpoint_frequency"):
         if getattr(opts, name) <= 0:
             parser.error(f"--{name.replace('_', '-')} must be positive")

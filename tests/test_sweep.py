@@ -51,6 +51,18 @@ def test_sac_preset_runs_sac_alh_with_sac_defaults(tmp_path):
     assert ablation[1][0].endswith("sac_alh.py") and ablation[1][3:5] == ["--adaptive", "--no-localization"]
 
 
+def test_first_seed_gives_fresh_seeds_whose_runs_are_those_of_the_same_seed_in_a_grid_from_seed_1(tmp_path):
+    base = ["--preset", "halfcheetah-150k-norm", "--variants", "td3-plain", "td3-alh-a", "--results", str(tmp_path)]
+    fresh = mujoco_grid.build_jobs(sweep.parse_args([*base, "--first-seed", "11", "--seeds", "2"]))
+    assert [f.name for f, _, _ in fresh] == [f"HalfCheetah-v4__{v}__seed{s}" for s in (11, 12)
+                                             for v in ("td3-plain", "td3-alh-a")]
+    from_one = {f.name: (argv, config) for f, argv, config in
+                mujoco_grid.build_jobs(sweep.parse_args([*base, "--seeds", "12"]))}
+    assert all(from_one[f.name] == (argv, config) for f, argv, config in fresh)
+    with pytest.raises(SystemExit):
+        sweep.parse_args([*base, "--first-seed", "0"])
+
+
 def test_paper_preset_treats_truncation_as_terminal_and_small_bootstraps(tmp_path):
     # the authors' gym v3 code stored done_bool = float(done): a time-limit truncation counted as terminal
     for preset, expected in (("paper", True), ("small", False)):
@@ -136,7 +148,8 @@ def _opts(results):
 
     values = dict(sweep.PRESETS["small"], envs=["MultiNormEnv-v0"], variants=["td3-plain", "td3-alh-a"], seeds=1,
                   total_timesteps=400, learning_starts=300, eval_frequency=200, eval_episodes=1)
-    return argparse.Namespace(**values, results=results, cpus_per_run=1, gpus_per_run=0.0, checkpoint_frequency=200)
+    return argparse.Namespace(**values, results=results, cpus_per_run=1, gpus_per_run=0.0, checkpoint_frequency=200,
+                              first_seed=1)
 
 
 def test_tiny_sweep_on_a_local_ray_instance(tmp_path):

@@ -48,7 +48,7 @@ def build_jobs(opts) -> list:
     jobs = []
     time_limit = ["--truncation-as-terminal"] if getattr(opts, "truncation_as_terminal", False) else []
     # seed by seed (every task and variant of seed 1, then of seed 2, ...): an interrupted grid has balanced seeds
-    for seed in range(1, opts.seeds + 1):
+    for seed in range(opts.first_seed, opts.first_seed + opts.seeds):
         for env_id in opts.envs:
             for variant in opts.variants:
                 agent, flags = VARIANTS[variant]

@@ -66,7 +66,7 @@ def build_offline_jobs(opts) -> list:
     for dataset in opts.datasets:
         dataset_id = with_namespace(dataset, opts.namespace)
         for method in offline_methods(opts, dataset_id):
-            for seed in range(1, opts.seeds + 1):
+            for seed in range(opts.first_seed, opts.first_seed + opts.seeds):
                 argv = [str(ROOT / "cleanrl_alh" / "td3_bc_alh.py"), "--dataset-id", dataset_id,
                         *OFFLINE_METHODS[method], *seed_flags(opts, seed), *run_flags(opts, method)]
                 config = {"dataset_id": dataset_id, "method": method, "seed": seed, "argv": argv[1:]}
