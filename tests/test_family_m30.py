@@ -14,12 +14,12 @@ from experiments.mujoco import family_m30
 STEPS = [100_000, 125_000, 130_000, 135_000, 140_000, 145_000, 150_000]
 
 
-def fake_run(results, variant, seed, values):
+def fake_run(results, variant, seed, values, **done):
     folder = results / f"HalfCheetah-v4__{variant}__seed{seed}"
     folder.mkdir(parents=True)
     rows = "".join(f"{step},{value},0\n" for step, value in zip(STEPS, values, strict=True))
     (folder / "eval.csv").write_text("step,mean,std\n" + rows)
-    (folder / "done.json").write_text(json.dumps({"variant": variant, "seed": seed}))
+    (folder / "done.json").write_text(json.dumps({"variant": variant, "seed": seed, **done}))
 
 
 def test_the_window_mean_is_the_last_five_evaluations():
@@ -34,9 +34,10 @@ def test_family_m30_pools_two_folders_and_corrects_over_the_three(tmp_path, caps
     old, new = tmp_path / "grid", tmp_path / "fresh"
     for seed, (alh, td3) in enumerate([(10, 1), (11, 2), (12, 3)], start=1):
         folder = old if seed == 1 else new
-        fake_run(folder, "td3-alh-a", seed, [alh] * 7)
+        fake_run(folder, "td3-alh-a", seed, [alh] * 7, wall_s=1234.4, provenance={"commit": "abcdef012345",
+                                                                                     "clean": True})
         fake_run(folder, "td3-plain", seed, [td3] * 6 + [td3 + 5])  # 150k is 5 above the rest: window mean + 1
-    family_m30.main(["--results", str(old), str(new)])
+    family_m30.main(["--results", str(old), str(new), "--figure", str(tmp_path / "curves.png")])
     out = capsys.readouterr().out
     # M30-a alone has both arms: window means 10, 11, 12 against 2, 3, 4; every seed above: p = 2/20 exactly
     row = next(line for line in out.splitlines() if line.startswith("| M30-a"))
@@ -52,6 +53,11 @@ def test_family_m30_pools_two_folders_and_corrects_over_the_three(tmp_path, caps
     assert f"| ALH-a | 11.0 (3) | {theirs.mean():.1f} (10) | {11 - theirs.mean():+.1f} [" in out
     assert f"| {p:.3g} |" in out
     assert "| TD3 | 3 | 2.0 ± 1.0 | 7.0 ± 1.0 | 3.0 ± 1.0 |" in out
+    # every run's row, with its wall time and revision where done.json has them, and where the runs came from
+    assert "| ALH-a | 2 | 11.0 | 11.0 | 11.0 | 1234 | abcdef0 |" in out
+    assert "| TD3 | 3 | 3.0 | 8.0 | 4.0 | – | – |" in out
+    assert "| ALH-a | 3 | abcdef0 |" in out
+    assert (tmp_path / "curves.png").stat().st_size > 10_000
 
 
 def test_a_seed_in_two_folders_is_refused(tmp_path):

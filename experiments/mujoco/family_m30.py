@@ -4,11 +4,13 @@ every results folder given pooled (the grid's 1 to 10 and the new 11 to 30). Per
 mean evaluation return over the last five evaluations (130k to 150k), which reads less of one evaluation's noise;
 the family's three differences get a per-comparison 95% Welch interval, the two-sided permutation p and Holm's
 adjusted p over the three. Beside it, not in the family: ours against the authors' ten seeds at 150k (Welch), and
-each arm's means at 100k, 150k and over the window. `--power` prints, from the spreads of the seeds given, the
-smallest difference the family's test detects at 80% with thirty seeds an arm.
+each arm's means at 100k, 150k and over the window; every run's row (its values, wall time, whether it was resumed
+and the code revision of each part); where the runs came from; and with `--figure`, the three arms' curves beside
+the authors' TD3 and ALH-a. `--power` prints, from the spreads of the seeds given, the smallest difference the
+family's test detects at 80% with thirty seeds an arm.
 
     python -m experiments.mujoco.family_m30 --results experiments/results/sweep_halfcheetah-150k-norm \\
-        experiments/results/sweep_halfcheetah-150k-30seeds
+        experiments/results/sweep_halfcheetah-150k-30seeds --figure docs/halfcheetah_30seeds.png
     python -m experiments.mujoco.family_m30 --power --results experiments/results/sweep_halfcheetah-150k-norm
 """
 
@@ -24,8 +26,10 @@ from scipy import stats
 from experiments.mujoco.report import TABLE1_LABELS
 from experiments.shared.authors_runs import authors_task, mujoco_runs
 from experiments.shared.outputs import write_report
-from experiments.shared.runs import sweep_curves
+from experiments.shared.provenance import origin, provenance_table, revision
+from experiments.shared.runs import read_done, sweep_curves, sweep_runs
 from experiments.shared.stats import difference_test, holm_table, values_at, welch_interval
+from experiments.shared.sweep_figures import plot_curves
 
 ENV = "HalfCheetah-v4"
 WINDOW = (130_000, 150_000)  # the last five evaluations, both ends included
@@ -115,6 +119,47 @@ def means_table(curves: dict) -> str:
     return "\n".join([*lines, "", "Mean ± std (ddof = 1) over seeds: descriptions, no test."]) + "\n"
 
 
+def run_rows(folders: list[Path]) -> dict[tuple[str, int], tuple[float | None, bool, str]]:
+    """{(variant, seed): (wall time of the invocation that finished it, whether it was resumed, the code revision
+    of each part)} of every HalfCheetah run of the folders."""
+    rows = {}
+    for folder in folders:
+        for run, env, variant, seed in sweep_runs(folder):
+            if env == ENV:
+                done = read_done(run)
+                parts, resumed = origin(done)
+                rows[(variant, seed)] = (done.get("wall_s"), resumed, ", ".join(revision(p) for p in parts) or "–")
+    return rows
+
+
+def per_seed_table(curves: dict, rows: dict) -> str:
+    """Every run of the three arms: its return at 100k and 150k, its window mean, wall time and revisions."""
+    lines = ["| arm | seed | 100k | 150k | window 130k-150k | wall (s) | code revision of each part |",
+             "|---|---|---|---|---|---|---|"]
+    for arm in [a for a in ARMS if curves.get(a)]:
+        for seed, (steps, returns) in sorted(curves[arm].items()):
+            at = [f"{returns[steps == step][0]:.1f}" if step in steps else "–" for step in STEPS]
+            wall, resumed, revisions = rows.get((arm, seed), (None, False, "–"))
+            wall_text = "–" if wall is None else f"{wall:.0f}" + (" (last part; resumed)" if resumed else "")
+            window = window_means({seed: (steps, returns)})[0]
+            lines.append(f"| {TABLE1_LABELS[arm]} | {seed} | {' | '.join(at)} | {window:.1f} | {wall_text} "
+                         f"| {revisions} |")
+    footnote = ("Each run's mean evaluation return (eval.csv's `mean`) at 100k and 150k and over the window, and "
+                "from its done.json the wall time of the invocation that finished it (of a resumed run, its last part "
+                "only) and the code revision of each invocation that trained it.")
+    return "\n".join([*lines, "", footnote]) + "\n"
+
+
+def origins_table(folders: list[Path]) -> str:
+    """Where the runs came from: one row per arm, over every folder given."""
+    groups: dict[str, list] = {}
+    for folder in folders:
+        for run, env, variant, _ in sweep_runs(folder):
+            if env == ENV and variant in ARMS:
+                groups.setdefault(variant, []).append(origin(read_done(run)))
+    return provenance_table(["arm"], [([TABLE1_LABELS[a]], groups[a]) for a in ARMS if a in groups])
+
+
 def detectable_difference(sd_x: float, sd_y: float, n: int, alpha: float, power: float = POWER) -> float:
     """The smallest true difference that a two-sided test at ``alpha`` finds with probability ``power`` when each
     arm has ``n`` seeds of these spreads (normal approximation of Welch's test with t quantiles at 2n - 2 degrees of
@@ -147,13 +192,19 @@ def main(argv=None):
     parser.add_argument("--results", type=Path, nargs="+", required=True, help="results folders, pooled")
     parser.add_argument("--power", action="store_true", help="only the power statement, from these folders' spreads")
     parser.add_argument("--out", type=Path, default=None, help="a markdown file to write (default: print)")
+    parser.add_argument("--figure", type=Path, default=None, help="a PNG of the three arms' curves beside the authors'")
     opts = parser.parse_args(argv)
     missing = [str(f) for f in opts.results if not f.is_dir()]
     if missing:
         parser.error(f"there is no results folder at {missing[0]}; give sweep results folders")
     curves = pooled_curves(opts.results)
-    tables = [power_table(curves)] if opts.power else [family_table(curves), authors_table(curves, mujoco_runs()),
-                                                       means_table(curves)]
+    authors = mujoco_runs()
+    tables = [power_table(curves)] if opts.power else [
+        family_table(curves), authors_table(curves, authors), means_table(curves),
+        per_seed_table(curves, run_rows(opts.results)), origins_table(opts.results)]
+    if opts.figure is not None and not opts.power and any(curves.get(a) for a in ARMS):
+        plot_curves({ENV: curves}, [a for a in ARMS if curves.get(a)], opts.figure,
+                    "HalfCheetah-v4: TD3, ALH-a and TD3 with a constant h", authors=authors)
     text = "\n".join(tables)
     if opts.out is None:
         print(text, end="")
