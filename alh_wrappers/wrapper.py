@@ -13,6 +13,8 @@ from gymnasium import spaces
 
 from alh_wrappers.model import HypothesisModel
 
+KEEP = object()  # set_model's default: the wrapper keeps its hypothesis_input
+
 
 def split_observation(obs: Any, state_dim: int) -> tuple[Any, Any]:
     """(s, h') of observations [s, h']: one (|s| + d_H,) or a batch (..., |s| + d_H), numpy or torch, whose first
@@ -107,9 +109,12 @@ class HypothesisObservationWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs)
         """(s, h') of observations [s, h'] of this wrapper (``split_observation``)."""
         return split_observation(obs, self.state_dim)
 
-    def set_model(self, model: HypothesisModel) -> None:
-        """Attach the live model again (after unpickling, e.g. when resuming a checkpoint)."""
+    def set_model(self, model: HypothesisModel, hypothesis_input: Any = KEEP) -> None:
+        """Attach the live model again (after unpickling, e.g. when resuming a checkpoint), and where given the live
+        ``hypothesis_input`` (a map that changes after the pickle was made; default: keep the wrapper's own)."""
         self.model = model
+        if hypothesis_input is not KEEP:
+            self.hypothesis_input = hypothesis_input
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

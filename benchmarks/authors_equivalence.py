@@ -13,7 +13,7 @@ The script imports DIR/code/online/memTD3.py when it runs and calls it unchanged
 3. the adaptive h' along HalfCheetah episodes: HypothesisObservationWrapper against memTD3.watch and forget, h'
    reset at every episode (ALH-a's data collection in both programs) and once (their evaluation,
    --authors-rollout);
-4. whole TD3 updates: td3_alh.main itself, its replay buffer, hypothesis model and agent patched to hand out the
+4. whole TD3 updates: td3_alh.main itself, its replay buffer, hypothesis model and networks patched to hand out the
    batches and to start from the authors' weights, against memTD3.train (critics, delayed actor, targets, M, phi,
    h_0).
 
@@ -52,6 +52,7 @@ import torch
 
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
 from cleanrl_alh import td3_alh
+from cleanrl_alh.plumbing.model_files import stacked
 
 AUTHORS_FILE = Path("code") / "online" / "memTD3.py"
 # What this script calls of their memTD3 (revision 3c9d811): checked before anything runs.
@@ -363,21 +364,25 @@ def our_model(sizes: Sizes, state: dict | None = None) -> HypothesisModel:
 
 
 def our_updates(start: dict, records: list[dict], sizes: Sizes, env_id: str, runs_dir: str) -> dict:
-    """Run td3_alh.main for len(records) updates from the weights ``start``, and return its final networks.
+    """Run td3_alh.main for len(records) updates from the weights ``start``, and return its final networks (its model
+    file's).
 
-    main runs unchanged; three of its names are patched for the run: HypothesisModel (loads start["model"]; its
-    localization_indices hands out the records' index matrices), build_agent (loads start's actor and critics into
-    each agent it builds: the online one and the two that become targets) and ReplayBuffer (sample hands out the
-    records' batches). torch.randn_like and torch.randint hand out the records' draws."""
-    missing = [name for name in ("HypothesisModel", "build_agent", "ReplayBuffer", "Args", "main")
-               if not hasattr(td3_alh, name)]
-    if missing:
-        raise RuntimeError(f"cleanrl_alh.td3_alh has no {', '.join(missing)}, which this benchmark patches: update it.")
-    made = {"agents": [], "model": None}
+    main runs unchanged; four names are patched for the run: the plumbing's HypothesisModel (which
+    hypotheses.hypothesis_source builds: it loads start["model"], and its localization_indices hands out the records'
+    index matrices), td3_alh's Actor and TwinQNetwork (each network built loads start's actor or critics: the online
+    ones, which the targets copy, and the ones drawn for the published runs' random stream) and ReplayBuffer (sample
+    hands out the records' batches). torch.randn_like and torch.randint hand out the records' draws."""
+    from cleanrl_alh.plumbing import hypotheses
+
+    missing = [name for name in ("Actor", "TwinQNetwork", "ReplayBuffer", "Args", "main") if not hasattr(td3_alh, name)]
+    if missing or not hasattr(hypotheses, "HypothesisModel"):
+        raise RuntimeError(f"cleanrl_alh.td3_alh has no {', '.join(missing) or 'HypothesisModel in its plumbing'}, "
+                           "which this benchmark patches: update it.")
+    made = {"actors": 0, "critics": 0, "model": None}
     indices = deque(record["layout"] for record in records)
     batch_queue = deque(record["batch"] for record in records)
 
-    class Model(td3_alh.HypothesisModel):
+    class Model(hypotheses.HypothesisModel):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             self.load_state_dict(start["model"])
@@ -390,21 +395,24 @@ def our_updates(start: dict, records: list[dict], sizes: Sizes, env_id: str, run
         def sample(self, batch_size):
             return {key: value.clone() for key, value in batch_queue.popleft().items()}
 
-    build_agent = td3_alh.build_agent
+    class LoadedActor(td3_alh.Actor):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.load_state_dict(start["actor"])
+            made["actors"] += 1
 
-    def loaded_agent(*args, **kwargs):
-        actor, qf = build_agent(*args, **kwargs)
-        actor.load_state_dict(start["actor"])
-        qf.load_critic_state_dicts(*start["critics"])
-        made["agents"].append((actor, qf))
-        return actor, qf
+    class LoadedCritics(td3_alh.TwinQNetwork):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.load_state_dict(stacked(dict(zip(("qf1", "qf2"), start["critics"], strict=True)), "qf1", "qf2"))
+            made["critics"] += 1
 
     args = td3_alh.Args(env_id=env_id, learning_starts=sizes.learning_starts,
                         total_timesteps=sizes.learning_starts + len(records), buffer_size=sizes.learning_starts + 1,
                         batch_size=sizes.batch_size, mini_batch_size=sizes.mini_batch_size,
                         hidden_dim=sizes.hidden_dim, hypothesis_hidden_dim=sizes.hidden_dim,
                         hypothesis_dim=sizes.hypothesis_dim, delta_mem=DELTA_MEM, eval_frequency=10**9,
-                        cuda=False, progress=False, runs_dir=runs_dir, seed=1)
+                        cuda=False, progress=False, runs_dir=runs_dir, seed=1, save_model=True)
     normal, integers = [], []
     for record in records:
         if record["weak"] is not None:
@@ -412,19 +420,20 @@ def our_updates(start: dict, records: list[dict], sizes: Sizes, env_id: str, run
             integers.append(torch.tensor([record["weak"].k]))
         normal.append(record["policy_noise"])
     with contextlib.ExitStack() as stack:
-        for name, value in (("HypothesisModel", Model), ("build_agent", loaded_agent), ("ReplayBuffer", Buffer)):
+        for name, value in (("Actor", LoadedActor), ("TwinQNetwork", LoadedCritics), ("ReplayBuffer", Buffer)):
             stack.enter_context(mock.patch.object(td3_alh, name, value))
+        stack.enter_context(mock.patch.object(hypotheses, "HypothesisModel", Model))
         stack.enter_context(handed_draws(normal=normal, integers=integers))
         stack.enter_context(contextlib.redirect_stdout(io.StringIO()))  # the run's own lines; the table follows
         td3_alh.main(args)
-    if len(made["agents"]) != 3 or indices or batch_queue:
-        raise RuntimeError(f"td3_alh.main built {len(made['agents'])} agents (3 expected: online, target critics, "
-                           f"target actor) and left {len(indices)} index matrices and {len(batch_queue)} batches: "
-                           f"update this benchmark to the script.")
-    (actor, qf), (_, qf_target), (target_actor, _) = made["agents"]
-    return {"actor": actor.state_dict(), "critics": qf.critic_state_dicts(),
-            "target_actor": target_actor.state_dict(), "target_critics": qf_target.critic_state_dicts(),
-            "model": made["model"].state_dict()}
+    if made["actors"] != 3 or made["critics"] != 3 or indices or batch_queue:
+        raise RuntimeError(f"td3_alh.main built {made['actors']} actors and {made['critics']} twin critics (3 each "
+                           f"expected: the online ones and two more for the random stream) and left {len(indices)} "
+                           f"index matrices and {len(batch_queue)} batches: update this benchmark to the script.")
+    (model_file,) = Path(runs_dir).glob("*/td3_alh.cleanrl_model")
+    saved = torch.load(model_file, weights_only=True)
+    return {"actor": saved["actor"], "critics": (saved["qf1"], saved["qf2"]), "target_actor": saved["target_actor"],
+            "target_critics": (saved["qf1_target"], saved["qf2_target"]), "model": saved["hypothesis_model"]}
 
 
 def update_records(transitions: dict, sizes: Sizes, count: int, generator: torch.Generator, layout) -> list[dict]:

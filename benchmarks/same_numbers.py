@@ -5,14 +5,16 @@ another one, compared bit for bit (each evaluation's returns, and every tensor o
     python benchmarks/same_numbers.py --against-path /tmp/old # an existing checkout
     python benchmarks/same_numbers.py --against HEAD~1 --only td3_alh sac_alh
 
-A change that only moves code must pass this on one machine. Each run is its own process started in the checkout
+A change that only moves code must pass this on one machine. value_curves.npz and eval_states.npz, where a run
+writes them, are compared too. Each run is its own process started in the checkout
 it tests, with that checkout first on PYTHONPATH, so each imports its own alh_wrappers, envs and run plumbing.
 Runs: td3_alh.py (plain, ALH-g, ALH-a, ALH-a with --scale-bounded-obs, ALH-g with --authors-rollout and value
-curves, ALH-a with --normalize-obs and M raw, plain with a constant stand-in h), ddpg_alh.py and sac_alh.py (plain,
-ALH-a, ALH-a with --normalize-obs), on MultiNormEnv-v0 and Hopper-v4, 600 steps with 300 warm-up steps;
-td3_bc_alh.py (ALH+BC, TD3+BC) for 200 gradient steps on a small Minari dataset of random Hopper-v4 episodes made
+curves, ALH-a with --normalize-obs and M raw, plain with each stand-in h: zero, constant (also with value curves and
+evaluation states), start-only, bias-step), ddpg_alh.py and sac_alh.py (plain, ALH-a, ALH-a with --normalize-obs),
+on MultiNormEnv-v0 and Hopper-v4, 600 steps with 300 warm-up steps; td3_bc_alh.py (ALH+BC, TD3+BC) for 200
+gradient steps on a small Minari dataset of random Hopper-v4 episodes made
 here. Model-file entries that hold no number of the run (its name, the flags) are compared on the flags both
-versions have.
+versions have; both files are read in this checkout's current layout (the loader's, which reads the older ones).
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cleanrl_alh.plumbing.model_files import current_layout
+
 ROOT = Path(__file__).resolve().parents[1]
 ONLINE = ["--total-timesteps", "600", "--learning-starts", "300", "--batch-size", "64", "--eval-frequency", "300",
           "--eval-episodes", "2", "--hidden-dim", "32", "--hypothesis-hidden-dim", "32", "--save-model",
@@ -38,7 +42,11 @@ VARIANTS = {"td3_alh": {"plain": ["--no-hypothesis"], "alh-g": [], "alh-a": ["--
                         "alh-a-scaled": ["--adaptive", "--scale-bounded-obs"],
                         "alh-g-authors": ["--authors-rollout", "--save-value-curves"],
                         "alh-a-norm-m-raw": ["--adaptive", "--normalize-obs", "--hypothesis-input-scale", "raw"],
-                        "constant-h": ["--no-hypothesis", "--stand-in-hypothesis", "constant"]},
+                        "constant-h": ["--no-hypothesis", "--stand-in-hypothesis", "constant"],
+                        "constant-h-curves": ["--no-hypothesis", "--stand-in-hypothesis", "constant",
+                                              "--save-value-curves", "--save-eval-states"],
+                        **{f"{kind}-h": ["--no-hypothesis", "--stand-in-hypothesis", kind]
+                           for kind in ("zero", "start-only", "bias-step")}},
             "ddpg_alh": {"plain": ["--no-hypothesis"], "alh-a": ["--adaptive"],
                          "alh-a-norm": ["--adaptive", "--normalize-obs"]},
             "sac_alh": {"plain": ["--no-hypothesis"], "alh-a": ["--adaptive"],
@@ -122,16 +130,33 @@ def compare(value_a, value_b, where: str) -> list[str]:
 
 
 def parameters_only(saved: dict) -> dict:
-    """A model file with the hypothesis model's parameters alone: files written before HypothesisModel.state_dict kept
-    torch's contract nest them under "parameters", beside the optimisers' states, which no evaluation reads."""
+    """A model file in the current layout (``plumbing.model_files.current_layout``: a stand-in h kept inside the
+    networks becomes the file's hypothesis source and last h'), with the hypothesis model's parameters alone: files
+    written before HypothesisModel.state_dict kept torch's contract nest them under "parameters", beside the
+    optimisers' states, which no evaluation reads."""
+    saved = current_layout(saved)
     model = saved.get("hypothesis_model")
     return {**saved, "hypothesis_model": model["parameters"]} if isinstance(model, dict) and "parameters" in model \
         else saved
 
 
+def npz_differences(path_a: Path, path_b: Path) -> list[str]:
+    """Where two .npz files of a run differ, bit for bit, on the arrays both hold (a file in one run only counts;
+    eval_states.npz records the h' norms of every run that acts on an h, so a stand-in h's are new)."""
+    if not (path_a.is_file() or path_b.is_file()):
+        return []
+    if not (path_a.is_file() and path_b.is_file()):
+        return [f"{path_a.name} in one only"]
+    with np.load(path_a) as a, np.load(path_b) as b:
+        return [f"{path_a.name}: {key}" for key in sorted(set(a.files) & set(b.files))
+                if not (a[key].dtype == b[key].dtype and np.array_equal(a[key], b[key]))]
+
+
 def differences(folder_a: Path, folder_b: Path) -> list[str]:
     (run_a,), (run_b,) = ([p for p in f.iterdir() if p.is_dir()] for f in (folder_a, folder_b))
     diffs = [] if (run_a / "eval.csv").read_bytes() == (run_b / "eval.csv").read_bytes() else ["eval.csv"]
+    for name in ("value_curves.npz", "eval_states.npz"):
+        diffs += npz_differences(run_a / name, run_b / name)
     (file_a,), (file_b,) = (list(r.glob("*.cleanrl_model")) for r in (run_a, run_b))
     saved_a, saved_b = (parameters_only(torch.load(f, map_location="cpu", weights_only=True)) for f in (file_a, file_b))
     for key in sorted(set(saved_a) | set(saved_b)):

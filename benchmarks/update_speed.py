@@ -253,7 +253,9 @@ def alh_parts(script, flags, warmup, steps, runs_dir, clock) -> dict[str, float]
                     spent[inside[-1]] -= seconds
         return run
 
-    methods = {part: (getattr(script, owner), name) for part, (owner, name) in ALH_PARTS.items()}
+    import alh_wrappers  # the plug-in the script imported (a checkout's own, first on its path)
+
+    methods = {part: (getattr(alh_wrappers, owner), name) for part, (owner, name) in ALH_PARTS.items()}
     methods["env step"] = (gym.wrappers.RecordEpisodeStatistics, "step")
     originals = {part: getattr(owner, name) for part, (owner, name) in methods.items()}
     for part, (owner, name) in methods.items():

@@ -1,13 +1,10 @@
-# DDPG augmented with hypotheses (ALH, "Augmenting Decision with Hypothesis in RL", ICML 2024),
-# in the style of CleanRL's ddpg_continuous_action.py. ALH-g: --hypothesis (default);
-# ALH-a: --adaptive; plain DDPG from the same code: --no-hypothesis.
-# Everything about hypotheses lives in alh_wrappers, the run plumbing in cleanrl_alh/plumbing; the algorithm lives
-# here. `grep -n "# ALH"` lists every line that exists for hypotheses.
+# DDPG with hypotheses (ALH, ICML 2024) in the shape of CleanRL's ddpg_continuous_action.py: ALH-g
+# by default, ALH-a: --adaptive, DDPG: --no-hypothesis. `grep -n "# ALH"` lists ALH's lines.
 import os
 import random
 import time
 from dataclasses import dataclass
-from typing import Literal
+from functools import partial
 
 import gymnasium as gym
 import numpy as np
@@ -15,29 +12,30 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from alh_wrappers import HypothesisModel, HypothesisObservationWrapper, split_observation
-from cleanrl_alh.plumbing.checkpoints import hypothesis_checkpoint, resume_training, snapshot_envs
-from cleanrl_alh.plumbing.checks import check_model_evaluation, check_online_args, mini_batch_size
+from alh_wrappers import HypothesisObservationWrapper, split_observation
+from cleanrl_alh.plumbing.checkpoints import online_checkpoint, resume_training
+from cleanrl_alh.plumbing.checks import check_online_args
 from cleanrl_alh.plumbing.command_line import one_sentence_errors, parse_command_line
-from cleanrl_alh.plumbing.env_ids import bias_scheme_eval_options, bias_scheme_kwargs, check_env_spaces
+from cleanrl_alh.plumbing.env_ids import check_env_spaces
 from cleanrl_alh.plumbing.eval_outputs import EvalOutputs
-from cleanrl_alh.plumbing.evaluation import ModelFile, evaluate_actor, training_device, value_reader
-from cleanrl_alh.plumbing.files import check_finite
-from cleanrl_alh.plumbing.obs_maps import fit_obs_normalization, hypothesis_input, obs_map
+from cleanrl_alh.plumbing.evaluation import evaluate_actor, value_reader
+from cleanrl_alh.plumbing.hypotheses import HypothesisArgs, acting_h, hypothesis_source, mini_batch_size
+from cleanrl_alh.plumbing.model_files import ModelFile, evaluation_flags, online_entries
+from cleanrl_alh.plumbing.obs_maps import fit_obs_normalization, run_inputs
 from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
 from cleanrl_alh.plumbing.rules import ONLINE_RULES, non_negative, positive
 from cleanrl_alh.plumbing.run import Run
-from cleanrl_alh.plumbing.run_args import RunArgs
+from cleanrl_alh.plumbing.run_args import OnlineRunArgs
 
 
 @dataclass
-class Args(RunArgs):
+class Args(HypothesisArgs, OnlineRunArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
     capture_video: bool = False
     """whether to capture videos of the agent performances (check out `runs/{run_name}/videos`)"""
     save_model: bool = False
-    """whether to save the model (actor, critic, targets, hypothesis model) into `runs/{run_name}`"""
+    """whether to save the model into the `runs/{run_name}` folder"""
 
     # Algorithm specific arguments
     env_id: str = "Hopper-v4"
@@ -61,63 +59,18 @@ class Args(RunArgs):
     policy_frequency: int = 2
     """the frequency of training policy (delayed)"""
     truncation_as_terminal: bool = False
-    """treat time-limit truncation as terminal (the authors' setting); default: bootstrap through it"""
+    """treat time-limit truncation as terminal (the authors' setting); default: bootstrap"""
     hidden_dim: int = 256
-    """width of the two hidden layers of the actor and the critic (the authors' case study: 64)"""
-    scale_bounded_obs: bool = False
-    """map each dimension with finite Box bounds onto [-1, 1] for buffer, networks and M (off: the env's states)"""
-    normalize_obs: bool = False
-    """standardise each dimension by the random warm-up's mean and std, fixed when training starts (docs/usage.md)"""
-    hypothesis_input_scale: Literal["same", "raw", "scaled"] = "same"
-    """the states M reads: 'same' as the networks, 'raw' the env's, 'scaled' their --scale-bounded-obs map"""
+    """width of the actor's and the critic's two hidden layers (the authors' case study: 64)"""
 
-    # ALH specific arguments
-    hypothesis: bool = True
-    """augment actor and critic with hypotheses (ALH); --no-hypothesis is plain DDPG"""
+    # ALH specific arguments (beside HypothesisArgs')
     adaptive: bool = False
     """collect training data with the adaptive h' (ALH-a); default: with the live h_0 (ALH-g)"""
-    detach: bool = True
-    """hypotheses fed to actor and critic carry no gradient; --no-detach is the ablation"""
-    localization: bool = True
-    """one localized hypothesis per batch sample; --no-localization: one M(o) per batch (ablation)"""
-    adaptation: bool = True
-    """evaluation adapts h' after every step; --no-adaptation keeps h_0 fixed (ablation)"""
-    authors_rollout: bool = False
-    """the authors' rollout: ALH-g collects with the last evaluation's h'; evaluation resets h' once, not per episode"""
-    hypothesis_dim: int = 64
-    """size d_H of a hypothesis"""
-    hypothesis_hidden_dim: int = 256
-    """width H of the encoder M and the denoiser phi (the paper: 256 on MuJoCo, 64 on MultiNormEnv)"""
-    hypothesis_learning_rate: float = 3e-4
-    """Adam learning rate of M and phi"""
-    h0_learning_rate: float = 3e-4
-    """Adam learning rate of the global hypothesis h_0"""
-    delta_mem: int = 10
-    """one weak-model update every delta_mem agent updates"""
-    mini_batch_size: int | None = None
-    """B_mini, size of each localized multiset (default: batch_size // 2)"""
-    sigma: float = 1.0
-    """weight of the diversity term of the weak-model loss"""
-    hypothesis_noise_scale: float = 0.2
-    """denoising noise std, as a fraction of each dimension's range within the set"""
-    hypothesis_distance: Literal["mse", "l2"] = "mse"
-    """D(o, h): 'mse' (the authors' code) or 'l2' (the paper's Eq. 4)"""
     bias_scheme: bool = False
-    """MultiNormEnv: training starts in U(200, 260), zero warm-up actions, no exploration noise; evaluation U(0, 600)"""
-
-    # Evaluation, outputs and checkpoints
-    eval_frequency: int = 5000
-    """evaluate the policy every this many steps"""
-    save_eval_states: bool = False
-    """store the states visited by evaluation episodes in `runs/{run_name}/eval_states.npz`"""
-    save_value_curves: bool = False
-    """MultiNormEnv only: at every evaluation, store the critic's value curve over s' in [0, 600] (the paper's
-    value monitoring; an ALH critic gets the h' that evaluation left) in `runs/{run_name}/value_curves.npz`"""
-    evaluate_model: str | None = None
-    """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit"""
+    """MultiNormEnv: training starts in U(200, 260), zero warm-up actions, no exploration noise"""
 
 
-# Every numeric flag and what it must be, checked before anything is built (a test walks them all).
+# Each numeric flag's rule, checked before anything is built.
 NUMERIC_RULES = {
     **ONLINE_RULES,
     "learning_rate": (positive, "positive"),
@@ -130,21 +83,19 @@ def check_args(args: Args) -> None:
     check_online_args(args, NUMERIC_RULES)
 
 
-def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,  # ALH: model
-             reset_hypothesis=True, scaling=None, hypothesis_input=None):  # ALH
+def make_env(env_id, seed, idx, capture_video, run_dir, inputs, model=None, adaptive=False,
+             reset_h=True):  # ALH: model, adaptive, reset_h
     def thunk():
-        kwargs = dict(env_kwargs or {})
         if capture_video and idx == 0:
-            kwargs["render_mode"] = "rgb_array"
-        env = gym.make(env_id, **kwargs)
-        if scaling is not None:  # --scale-bounded-obs, --normalize-obs: the buffer and the networks see these
-            env = scaling.wrap(env)
-        if capture_video and idx == 0:
+            env = inputs.make(env_id, render_mode="rgb_array")  # gym.make, the obs map
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
+        else:
+            env = inputs.make(env_id)
         env = gym.wrappers.RecordEpisodeStatistics(env)
         if model is not None:  # ALH: observations become [s, h'], h' adapting after every step
-            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis,  # ALH
-                                               hypothesis_input=hypothesis_input)  # ALH
+            env = HypothesisObservationWrapper(  # ALH
+                env, model, adaptive, reset_h, inputs.hypothesis
+            )
         env.action_space.seed(seed)
         return env
 
@@ -173,10 +124,10 @@ class Actor(nn.Module):
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc_mu = nn.Linear(hidden_dim, action_space.shape[0])
         # action rescaling
-        self.register_buffer("action_scale", torch.tensor((action_space.high - action_space.low) / 2.0,
-                                                          dtype=torch.float32))
-        self.register_buffer("action_bias", torch.tensor((action_space.high + action_space.low) / 2.0,
-                                                         dtype=torch.float32))
+        action_scale = (action_space.high - action_space.low) / 2.0
+        self.register_buffer("action_scale", torch.tensor(action_scale, dtype=torch.float32))
+        action_bias = (action_space.high + action_space.low) / 2.0
+        self.register_buffer("action_bias", torch.tensor(action_bias, dtype=torch.float32))
 
     def forward(self, x, h=None):  # ALH: h
         x = x if h is None else torch.cat([x, h], 1)  # ALH
@@ -186,37 +137,22 @@ class Actor(nn.Module):
         return x * self.action_scale + self.action_bias
 
 
-def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None,  # ALH: model
-             hypothesis_input=None):  # ALH
-    """Deterministic episodes from a fresh env whose h' starts at the live h_0 in every episode (in the first only
-    with --authors-rollout) and adapts unless --no-adaptation (plumbing.evaluation.evaluate_actor): returns
-    (returns, episodes, last h')."""
-    env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,  # ALH: model, adaptation
-                   reset_hypothesis=not args.authors_rollout, scaling=scaling, hypothesis_input=hypothesis_input)()
-    return evaluate_actor(env, actor, device, args.eval_episodes, eval_seed, bias_scheme_eval_options(args.bias_scheme),
-                          capture_states, scaling)
-
-
-def critic_values(qf, h, device, scaling=None):  # ALH: h
-    """Q(s, a, h) of numpy raw states and actions (plumbing.evaluation.value_reader): what the value curve reads."""
-    return value_reader(qf, h, device, scaling)  # ALH
-
-
-def build_agent(args, obs_dim, action_space, device):
-    h_dim = args.hypothesis_dim if args.hypothesis else 0  # ALH
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH: h's width
-    qf1 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)  # ALH: h's width
-    return actor, qf1
+def evaluate(actor, model, args, seed, inputs, capture_states=False):  # ALH: model
+    """(returns, episodes, last h') of deterministic episodes; h' starts at the live h_0 in each
+    episode (in the first only, with --authors-rollout) and adapts unless --no-adaptation."""
+    adaptive, reset_h = args.adaptation, not args.authors_rollout  # ALH
+    env = make_env(args.env_id, seed, 0, False, "", inputs, model, adaptive, reset_h)()  # ALH
+    device = actor.action_scale.device
+    return evaluate_actor(env, actor, device, args.eval_episodes, seed, inputs, capture_states)
 
 
 def main(args: Args):
     check_args(args)
-    env_kwargs = bias_scheme_kwargs(args.bias_scheme)
-    obs_space, action_space = check_env_spaces(args.env_id, env_kwargs, "DDPG")
-    run = Run(args, "ddpg_alh", name=f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}")
-    outputs = EvalOutputs(run.dir, args.save_eval_states, args.save_value_curves, run.checkpoint)
-    obs_dim, scaling = obs_space.shape[0], obs_map(obs_space, args.scale_bounded_obs, args.normalize_obs)
-    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale, scaling)  # ALH
+    obs_space, action_space = check_env_spaces(args.env_id, "DDPG", args.bias_scheme)
+    run = Run(args, "ddpg_alh", f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}")
+    outputs = EvalOutputs(run)  # eval_states.npz, value_curves.npz, the last h'
+    inputs = run_inputs(obs_space, args)  # --bias-scheme, the states the networks and M read
+    obs_dim, action_dim = obs_space.shape[0], action_space.shape[0]
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -225,84 +161,66 @@ def main(args: Args):
     torch.backends.cudnn.deterministic = args.torch_deterministic
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = training_device(args.cuda)
-    fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
-    # ALH: the hypothesis model (encoder M, denoiser phi, global hypothesis h_0) with its two optimisers
-    model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
-                            hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
-                            h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
-                            noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
-                            fused=fused).to(device) if args.hypothesis else None
+    model = hypothesis_source(args, obs_dim, action_dim, device)  # ALH: M, phi and h_0
 
-    # env setup: SAME_STEP autoreset, so that every step is one real transition and the episode's last obs is final_obs
+    # env setup: SAME_STEP autoreset, so that a step is one transition and episodes end in final_obs
     envs = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,  # ALH
-                  scaling=scaling, hypothesis_input=hyp_input)],  # ALH
+        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, inputs, model, args.adaptive)],  # ALH
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
-    action_low, action_high = envs.single_action_space.low, envs.single_action_space.high
+    low, high = envs.single_action_space.low, envs.single_action_space.high
 
-    actor, qf1 = build_agent(args, obs_dim, action_space, device)
-    target_actor, qf1_target = build_agent(args, obs_dim, action_space, device)
+    h_dim = args.hypothesis_dim if args.hypothesis else 0  # ALH
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH
+    qf1 = QNetwork(obs_dim, action_dim, h_dim, args.hidden_dim).to(device)  # ALH
+    target_actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH
+    qf1_target = QNetwork(obs_dim, action_dim, h_dim, args.hidden_dim).to(device)  # ALH
     target_actor.load_state_dict(actor.state_dict())
     qf1_target.load_state_dict(qf1.state_dict())
+    nets = dict(actor=actor, qf1=qf1, target_actor=target_actor, qf1_target=qf1_target)
     # ALH: the --no-detach ablation: the actor's and the critic's losses also train M's encoder
-    encoder = list(model.encoder.parameters()) if model is not None and not args.detach else []  # ALH
-    q_optimizer = torch.optim.Adam(list(qf1.parameters()) + encoder, lr=args.learning_rate, fused=fused)  # ALH: encoder
-    actor_optimizer = torch.optim.Adam(list(actor.parameters()) + encoder, lr=args.learning_rate, fused=fused)  # ALH
+    encoder = list(model.encoder.parameters()) if args.hypothesis and not args.detach else []  # ALH
+    q_params, actor_params = list(qf1.parameters()) + encoder, list(actor.parameters()) + encoder  # ALH
+    q_optimizer = torch.optim.Adam(q_params, lr=args.learning_rate, fused=True)  # fused: +16% on CPU
+    actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=True)
     online = list(qf1.parameters()) + list(actor.parameters())
     targets = list(qf1_target.parameters()) + list(target_actor.parameters())
 
-    rb = ReplayBuffer(args.buffer_size, obs_dim, action_space.shape[0], device)
+    rb = ReplayBuffer(args.buffer_size, obs_dim, action_dim, device)
     b_mini = mini_batch_size(args.batch_size, args.mini_batch_size)  # ALH
 
     if (saved := run.checkpoint) is not None:
-        for net, key in [(actor, "actor"), (qf1, "qf1"), (target_actor, "target_actor"), (qf1_target, "qf1_target"),
-                         (q_optimizer, "q_optimizer"), (actor_optimizer, "actor_optimizer")]:
-            net.load_state_dict(saved[key])
-        envs, obs = resume_training(saved, envs, rb, model, device, scaling, hyp_input)  # ALH: model, hyp_input
+        for name, net in dict(nets, q_optimizer=q_optimizer, actor_optimizer=actor_optimizer).items():
+            net.load_state_dict(saved[name])
+        envs, obs = resume_training(saved, envs, rb, model, device, inputs)  # ALH: model
     else:
         # TRY NOT TO MODIFY: start the game
         obs, _ = envs.reset(seed=args.seed)
 
     def networks():
-        """What the model file holds: every network and the last evaluation's h'."""
-        state = {"actor": actor.state_dict(), "qf1": qf1.state_dict(),
-                 "target_actor": target_actor.state_dict(), "qf1_target": qf1_target.state_dict(),
-                 "last_eval_h": outputs.last_h}  # ALH: the last evaluation's h'
-        if model is not None:  # ALH
-            state["hypothesis_model"] = model.state_dict()  # ALH
-        if args.normalize_obs:
-            state["obs_normalization"] = scaling.state_dict()
-        return state
+        """What the model file holds: the networks, M and the last evaluation's h'."""
+        state = {name: net.state_dict() for name, net in nets.items()}
+        return {**state, **online_entries(outputs, model, inputs)}  # ALH: model
 
-    losses, hyp_losses = {}, {}  # ALH: hyp_losses
+    losses, hyp_losses = {}, {}  # ALH
     for global_step in run.steps():
-        if args.normalize_obs and global_step == args.learning_starts:  # fixed from here on: the warm-up's statistics
-            obs = fit_obs_normalization(scaling, rb, obs, run.dir, run.say)
+        if args.normalize_obs and global_step == args.learning_starts:  # from now on, the warm-up's
+            obs = fit_obs_normalization(inputs.obs, rb, obs, run.dir, run.say)
         s_obs, h_obs = split_observation(obs, obs_dim)  # ALH: [s, h'] (h' empty without hypotheses)
         # ALGO LOGIC: put action logic here
         if global_step < args.learning_starts:
-            if args.bias_scheme:
-                actions = np.zeros((envs.num_envs, *envs.single_action_space.shape), dtype=np.float32)
-            else:
-                actions = np.array([envs.single_action_space.sample() for _ in range(envs.num_envs)])
+            actions = np.array([envs.single_action_space.sample() for _ in range(envs.num_envs)])
+            if args.bias_scheme:  # zero warm-up actions
+                actions = np.zeros_like(actions)
         else:
             with torch.no_grad():
-                h = None  # ALH
-                if model is not None:  # ALH: ALH-a acts on the adaptive h' of the observation; ALH-g on the live
-                    # h_0, or with --authors-rollout on the stale h' that the last evaluation left.
-                    if args.adaptive:  # ALH
-                        h = torch.as_tensor(h_obs, dtype=torch.float32, device=device)  # ALH
-                    elif args.authors_rollout and outputs.last_h is not None:  # ALH
-                        h = outputs.last_h.to(device).expand(len(obs), -1)  # ALH
-                    else:  # ALH
-                        h = model.h0.detach().expand(len(obs), -1)  # ALH
-                actions = actor(torch.as_tensor(s_obs, dtype=torch.float32, device=device), h)  # ALH: h
+                h = acting_h(args, model, h_obs, outputs.last_h, device)  # ALH: h' or h_0
+                actions = actor(torch.Tensor(s_obs).to(device), h)  # ALH: h
                 if not args.bias_scheme:
                     actions += torch.normal(0, actor.action_scale * args.exploration_noise)
-                actions = actions.cpu().numpy().clip(action_low, action_high)
+                actions = actions.cpu().numpy().clip(low, high)
 
         # TRY NOT TO MODIFY: execute the game and log data.
         next_obs, rewards, terminations, truncations, infos = envs.step(actions)
@@ -313,8 +231,8 @@ def main(args: Args):
         for i in np.flatnonzero(infos.get("_final_obs", [])):
             real_next_obs[i] = infos["final_obs"][i]
         dones = terminations | truncations if args.truncation_as_terminal else terminations
-        rb.add(obs=s_obs, next_obs=split_observation(real_next_obs, obs_dim)[0], actions=actions,  # ALH: s of [s, h']
-               rewards=rewards, dones=dones)
+        real_next_s = split_observation(real_next_obs, obs_dim)[0]  # ALH: s of [s, h']
+        rb.add(obs=s_obs, next_obs=real_next_s, actions=actions, rewards=rewards, dones=dones)
         obs = next_obs
 
         # ALGO LOGIC: training.
@@ -323,16 +241,16 @@ def main(args: Args):
             s, a, r = data["obs"], data["actions"], data["rewards"]
             h = None  # ALH
             if model is not None:  # ALH: the weak-model step, then one localized h per sample
-                s_m = s if hyp_input is None else hyp_input(s)  # ALH: the states M reads (--hypothesis-input-scale)
+                s_m = s if inputs.hypothesis is None else inputs.hypothesis(s)  # ALH: M's states
                 if global_step % args.delta_mem == 0:  # ALH
                     hyp_losses = model.weak_model_update(s_m, a, r)  # ALH
                 indices = model.localization_indices(args.batch_size, b_mini)  # ALH
-                h = model.localized(s_m, a, r, b_mini, indices, detach=args.detach,  # ALH
-                                    localization=args.localization)  # ALH
+                h = model.localized(  # ALH
+                    s_m, a, r, b_mini, indices, args.detach, args.localization
+                )
             with torch.no_grad():
-                h_next = None if h is None else h.detach()  # ALH: the same h'_i serves s_i and s'_i
-                # DDPG: the target action is the target actor's, with no target policy smoothing noise
-                next_state_actions = target_actor(data["next_obs"], h_next)  # ALH: h
+                h_next = None if h is None else h.detach()  # ALH: h'_i serves s_i and s'_i
+                next_state_actions = target_actor(data["next_obs"], h_next)  # ALH: DDPG: no noise
                 qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h_next)  # ALH: h
                 next_q_value = r + (1 - data["dones"]) * args.gamma * qf1_next_target
 
@@ -345,11 +263,9 @@ def main(args: Args):
             q_optimizer.step()
 
             if global_step % args.policy_frequency == 0:
-                if model is not None and not args.detach:  # ALH: the critic step changed M in place:
-                    # rebuild h' (same multisets) for the actor
-                    h = model.localized(s_m, a, r, b_mini, indices, detach=False, localization=args.localization)  # ALH
-                # the actor step needs no gradient for the critic's weights: skip computing it
-                qf1.requires_grad_(False)
+                if args.hypothesis and not args.detach:  # ALH: the critic step changed M: h' again
+                    h = model.localized(s_m, a, r, b_mini, indices, False, args.localization)  # ALH
+                qf1.requires_grad_(False)  # the actor step needs no gradient of its weights
                 actor_loss = -qf1(s, actor(s, h), h).mean()  # ALH: h
                 actor_optimizer.zero_grad()
                 actor_loss.backward()
@@ -363,38 +279,42 @@ def main(args: Args):
 
             losses["qf1_loss"] = qf1_loss.detach()
             if (global_step + 1) % args.log_frequency == 0:
-                check_finite({**losses, **hyp_losses}, global_step, run.dir)  # ALH: hyp_losses
-                run.writer.add_scalar("losses/qf1_values", qf1_a_values.mean().item(), global_step)
-                run.log_losses(losses, global_step)
-                run.log_losses(hyp_losses, global_step, "hypothesis")  # ALH
+                losses["qf1_values"] = qf1_a_values.detach().mean()
+                run.log_losses(losses, global_step, hyp_losses)  # ALH: hyp_losses
 
         if run.evaluation_due(global_step):
             step = global_step + 1
-            returns, episodes, last_h = evaluate(actor, model, args, device, args.seed + 100_000 + step,  # ALH: model
-                                                 args.save_eval_states, scaling, hyp_input)  # ALH: hyp_input
+            seed, capture = args.seed + 100_000 + step, args.save_eval_states
+            returns, episodes, last_h = evaluate(actor, model, args, seed, inputs, capture)  # ALH
             run.record_evaluation(step, returns)
-            outputs.record(step, episodes, last_h, lambda h: critic_values(qf1, h, device, scaling))  # ALH: h'
+            value_of = partial(value_reader, [qf1], device=device, scaling=inputs.obs)
+            outputs.record(step, episodes, last_h, value_of)  # ALH: last_h
 
         if run.checkpoint_due(global_step):
-            state = {**networks(), **outputs.state_dict(), **hypothesis_checkpoint(model), "obs": obs,  # ALH: model
-                     "q_optimizer": q_optimizer.state_dict(), "actor_optimizer": actor_optimizer.state_dict(),
-                     "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs)}
-            run.save_checkpoint(global_step + 1, state, device, losses={**losses, **hyp_losses})  # ALH: hyp_losses
+            state = {**networks(), **online_checkpoint(obs, envs, rb, model, outputs)}  # ALH: model
+            state.update(q_optimizer=q_optimizer.state_dict())
+            state.update(actor_optimizer=actor_optimizer.state_dict())
+            run.save_checkpoint(global_step + 1, state, device, {**losses, **hyp_losses})  # ALH
 
     run.finish(networks())
     envs.close()
     return run.eval_rows
 
 
+def load_model(path, device=None, **flags):
+    """A model file with the networks of its flags: --evaluate-model's and experiments' door."""
+    f = ModelFile(path, Args, "ddpg_alh", "DDPG", device, **flags)
+    qf1 = QNetwork(f.obs_dim, f.action_space.shape[0], f.h_dim, f.args.hidden_dim)  # ALH: f.h_dim
+    actor = Actor(f.obs_dim, f.action_space, f.h_dim, f.args.hidden_dim)  # ALH: f.h_dim
+    return f.load(actor=actor, qf1=qf1)
+
+
 def evaluate_model(args: Args):
-    """--evaluate-model: the model file's actor, rebuilt from the file's own flags, over --eval-episodes."""
-    check_model_evaluation(args)
+    """--evaluate-model: the file's actor, built from the file's own flags, over --eval-episodes."""
+    flags = evaluation_flags(args)  # refuses the flags the model file holds
     check_args(args)
-    file = ModelFile(args, Args, "ddpg_alh", "DDPG")
-    actor = build_agent(file.args, file.obs_dim, file.action_space, file.device)[0]
-    file.load(actor)
-    return file.report(evaluate(actor, file.model, file.args, file.device, args.seed + 200_000, scaling=file.scaling,
-                                hypothesis_input=file.hypothesis_input)[0])  # ALH: M and the states it reads
+    f = load_model(args.evaluate_model, **flags)
+    return f.report(evaluate(f.actor, f.model, f.args, args.seed + 200_000, f.inputs)[0])  # ALH
 
 
 if __name__ == "__main__":

@@ -1,13 +1,12 @@
-# SAC augmented with hypotheses (ALH, "Augmenting Decision with Hypothesis in RL", ICML 2024; the paper has no SAC:
-# docs/sac.md lists the choices), in the style of CleanRL's sac_continuous_action.py. ALH-g: --hypothesis (default);
-# ALH-a: --adaptive; plain SAC: --no-hypothesis. Hypotheses live in alh_wrappers, the run plumbing in
-# cleanrl_alh/plumbing, the algorithm here; `grep -n "# ALH"` lists every line that exists for hypotheses.
+# SAC with hypotheses (ALH, ICML 2024; not in the paper: docs/sac.md has the choices) in the shape
+# of CleanRL's sac_continuous_action.py: ALH-g by default, ALH-a: --adaptive, SAC: --no-hypothesis.
+# `grep -n "# ALH"` lists ALH's lines.
 import math
 import os
 import random
 import time
 from dataclasses import dataclass
-from typing import Literal
+from functools import partial
 
 import gymnasium as gym
 import numpy as np
@@ -15,30 +14,31 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from alh_wrappers import HypothesisModel, HypothesisObservationWrapper, split_observation
-from cleanrl_alh.plumbing.checkpoints import hypothesis_checkpoint, resume_training, snapshot_envs
-from cleanrl_alh.plumbing.checks import check_model_evaluation, check_online_args, mini_batch_size
+from alh_wrappers import HypothesisObservationWrapper, split_observation
+from cleanrl_alh.plumbing.checkpoints import online_checkpoint, resume_training
+from cleanrl_alh.plumbing.checks import check_online_args
 from cleanrl_alh.plumbing.command_line import one_sentence_errors, parse_command_line
-from cleanrl_alh.plumbing.env_ids import bias_scheme_eval_options, bias_scheme_kwargs, check_env_spaces
+from cleanrl_alh.plumbing.env_ids import check_env_spaces
 from cleanrl_alh.plumbing.errors import ConfigError
 from cleanrl_alh.plumbing.eval_outputs import EvalOutputs
-from cleanrl_alh.plumbing.evaluation import ModelFile, evaluate_actor, training_device, value_reader
-from cleanrl_alh.plumbing.files import check_finite
-from cleanrl_alh.plumbing.obs_maps import fit_obs_normalization, hypothesis_input, obs_map
+from cleanrl_alh.plumbing.evaluation import evaluate_actor, value_reader
+from cleanrl_alh.plumbing.hypotheses import HypothesisArgs, acting_h, hypothesis_source, mini_batch_size
+from cleanrl_alh.plumbing.model_files import ModelFile, evaluation_flags, online_entries
+from cleanrl_alh.plumbing.obs_maps import fit_obs_normalization, run_inputs
 from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
 from cleanrl_alh.plumbing.rules import ONLINE_RULES, non_negative, positive
 from cleanrl_alh.plumbing.run import Run
-from cleanrl_alh.plumbing.run_args import RunArgs
+from cleanrl_alh.plumbing.run_args import OnlineRunArgs
 
 
 @dataclass
-class Args(RunArgs):
+class Args(HypothesisArgs, OnlineRunArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
     capture_video: bool = False
     """whether to capture videos of the agent performances (check out `runs/{run_name}/videos`)"""
     save_model: bool = False
-    """whether to save the model (actor, soft Q networks, targets, log_alpha, hypothesis model) into the run folder"""
+    """whether to save the model into the `runs/{run_name}` folder"""
 
     # Algorithm specific arguments
     env_id: str = "Hopper-v4"
@@ -58,9 +58,9 @@ class Args(RunArgs):
     policy_lr: float = 3e-4
     """the learning rate of the policy network optimizer"""
     q_lr: float = 1e-3
-    """the learning rate of the Q network optimizer (and of log_alpha's with --autotune)"""
+    """the learning rate of the Q network optimizer (and of log_alpha's)"""
     policy_frequency: int = 2
-    """the frequency of training policy (delayed); each delayed update takes this many actor steps"""
+    """the frequency of training policy (delayed): each delayed update is that many actor steps"""
     target_network_frequency: int = 1
     """the frequency of updates for the target networks"""
     alpha: float = 0.2
@@ -68,91 +68,48 @@ class Args(RunArgs):
     autotune: bool = True
     """automatic tuning of the entropy coefficient (target entropy -|A|)"""
     truncation_as_terminal: bool = False
-    """treat time-limit truncation as terminal (the authors' setting); default: bootstrap through it"""
+    """treat time-limit truncation as terminal (the authors' setting); default: bootstrap"""
     hidden_dim: int = 256
-    """width of the two hidden layers of the actor and the soft Q networks (the authors' case study: 64)"""
+    """width of the actor's and the soft Q networks' two hidden layers"""
     scale_bounded_obs: bool = True
-    """map each dimension with finite Box bounds onto [-1, 1] for buffer, networks and M; --no-scale-bounded-obs:
-    the env's states, as CleanRL's SAC (why on by default: docs/design.md)"""
-    normalize_obs: bool = False
-    """standardise each dimension by the random warm-up's mean and std, fixed when training starts (docs/usage.md)"""
-    hypothesis_input_scale: Literal["same", "raw", "scaled"] = "same"
-    """the states M reads: 'same' as the networks, 'raw' the env's, 'scaled' their --scale-bounded-obs map"""
+    """map bounded dimensions onto [-1, 1]; --no-scale-bounded-obs: raw, as CleanRL (docs/sac.md)"""
 
-    # ALH specific arguments
-    hypothesis: bool = True
-    """augment actor and soft Q networks with hypotheses (ALH); --no-hypothesis is plain SAC"""
+    # ALH specific arguments (beside HypothesisArgs')
     adaptive: bool = False
     """collect training data with the adaptive h' (ALH-a); default: with the live h_0 (ALH-g)"""
-    detach: bool = True
-    """hypotheses fed to actor and critics carry no gradient; --no-detach is the ablation"""
-    localization: bool = True
-    """one localized hypothesis per batch sample; --no-localization: one M(o) per batch (ablation)"""
-    adaptation: bool = True
-    """evaluation adapts h' after every step; --no-adaptation keeps h_0 fixed (ablation)"""
-    authors_rollout: bool = False
-    """the authors' rollout: ALH-g collects with the last evaluation's h'; evaluation resets h' once, not per episode"""
-    hypothesis_dim: int = 64
-    """size d_H of a hypothesis"""
-    hypothesis_hidden_dim: int = 256
-    """width H of the encoder M and the denoiser phi (the paper: 256 on MuJoCo, 64 on MultiNormEnv)"""
-    hypothesis_learning_rate: float = 3e-4
-    """Adam learning rate of M and phi"""
-    h0_learning_rate: float = 3e-4
-    """Adam learning rate of the global hypothesis h_0"""
-    delta_mem: int = 10
-    """one weak-model update every delta_mem agent updates"""
-    mini_batch_size: int | None = None
-    """B_mini, size of each localized multiset (default: batch_size // 2)"""
-    sigma: float = 1.0
-    """weight of the diversity term of the weak-model loss"""
-    hypothesis_noise_scale: float = 0.2
-    """denoising noise std, as a fraction of each dimension's range within the set"""
-    hypothesis_distance: Literal["mse", "l2"] = "mse"
-    """D(o, h): 'mse' (the authors' code) or 'l2' (the paper's Eq. 4)"""
     bias_scheme: bool = False
-    """MultiNormEnv: training starts in U(200, 260), zero warm-up actions, then the policy's samples (SAC has no
-    noise to switch off); evaluation U(0, 600)"""
-
-    # Evaluation, outputs and checkpoints
-    eval_frequency: int = 5000
-    """evaluate the policy every this many steps"""
-    save_eval_states: bool = False
-    """store the states visited by evaluation episodes in `runs/{run_name}/eval_states.npz`"""
-    save_value_curves: bool = False
-    """MultiNormEnv: each evaluation's value curve over s' in [0, 600] (ALH: at its last h'), in value_curves.npz"""
-    evaluate_model: str | None = None
-    """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit"""
+    """MultiNormEnv: training starts in U(200, 260), zero warm-up actions (then the policy's)"""
 
 
-# Every numeric flag and what it must be, checked before anything is built (a test walks them all).
-NUMERIC_RULES = {**ONLINE_RULES, "alpha": (non_negative, "a finite non-negative number"),
-                 **dict.fromkeys(("policy_lr", "q_lr", "policy_frequency", "target_network_frequency"),
-                                 (positive, "positive"))}
+# Each numeric flag's rule, checked before anything is built.
+NUMERIC_RULES = {
+    **ONLINE_RULES,
+    "alpha": (non_negative, "a finite non-negative number"),
+    **dict.fromkeys(["policy_lr", "q_lr", "policy_frequency"], (positive, "positive")),
+    "target_network_frequency": (positive, "positive"),
+}
 
 
 def check_args(args: Args) -> None:
     check_online_args(args, NUMERIC_RULES)
     if args.autotune and args.alpha != Args.alpha:
-        raise ConfigError(f"--alpha {args.alpha} is not used with --autotune (the default), which learns alpha "
-                          f"starting from 1; pass --no-autotune as well to fix alpha at {args.alpha}.")
+        raise ConfigError(f"--alpha {args.alpha} is not used with --autotune (the default), which learns "
+                          "alpha from 1; add --no-autotune to fix it.")
 
 
-def make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,  # ALH: model
-             reset_hypothesis=True, scaling=None, hypothesis_input=None):  # ALH
+def make_env(env_id, seed, idx, capture_video, run_dir, inputs, model=None, adaptive=False,
+             reset_h=True):  # ALH: model, adaptive, reset_h
     def thunk():
-        kwargs = dict(env_kwargs or {})
         if capture_video and idx == 0:
-            kwargs["render_mode"] = "rgb_array"
-        env = gym.make(env_id, **kwargs)
-        if scaling is not None:  # --scale-bounded-obs, --normalize-obs: the buffer and the networks see these
-            env = scaling.wrap(env)
-        if capture_video and idx == 0:
+            env = inputs.make(env_id, render_mode="rgb_array")  # gym.make, the obs map
             env = gym.wrappers.RecordVideo(env, os.path.join(run_dir, "videos"))
+        else:
+            env = inputs.make(env_id)
         env = gym.wrappers.RecordEpisodeStatistics(env)
         if model is not None:  # ALH: observations become [s, h'], h' adapting after every step
-            env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis,  # ALH
-                                               hypothesis_input=hypothesis_input)  # ALH
+            env = HypothesisObservationWrapper(  # ALH
+                env, model, adaptive, reset_h, inputs.hypothesis
+            )
         env.action_space.seed(seed)
         return env
 
@@ -187,10 +144,10 @@ class Actor(nn.Module):
         self.fc_mean = nn.Linear(hidden_dim, action_space.shape[0])
         self.fc_logstd = nn.Linear(hidden_dim, action_space.shape[0])
         # action rescaling
-        self.register_buffer("action_scale", torch.tensor((action_space.high - action_space.low) / 2.0,
-                                                          dtype=torch.float32))
-        self.register_buffer("action_bias", torch.tensor((action_space.high + action_space.low) / 2.0,
-                                                         dtype=torch.float32))
+        action_scale = (action_space.high - action_space.low) / 2.0
+        self.register_buffer("action_scale", torch.tensor(action_scale, dtype=torch.float32))
+        action_bias = (action_space.high + action_space.low) / 2.0
+        self.register_buffer("action_bias", torch.tensor(action_bias, dtype=torch.float32))
 
     def forward(self, x, h=None):  # ALH: h
         x = x if h is None else torch.cat([x, h], 1)  # ALH
@@ -198,86 +155,44 @@ class Actor(nn.Module):
         x = F.relu(self.fc2(x))
         mean = self.fc_mean(x)
         log_std = torch.tanh(self.fc_logstd(x))
-        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (log_std + 1)  # From SpinUp / Denis Yarats
+        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (log_std + 1)  # From SpinUp
         return mean, log_std
 
     def get_action(self, x, h=None):  # ALH: h
-        """A reparameterised sample of the tanh-squashed Gaussian policy and its log-probability."""
         mean, log_std = self(x, h)  # ALH
         noise = torch.randn_like(mean)
         x_t = mean + log_std.exp() * noise  # for reparameterization trick (mean + std * N(0,1))
         y_t = torch.tanh(x_t)
         action = y_t * self.action_scale + self.action_bias
-        # Normal(mean, std).log_prob(x_t) written out: torch.distributions validates its arguments, and that
-        # check waits for the device at every call.
+        # Normal(mean, std).log_prob(x_t) written out (torch.distributions syncs)
         log_prob = -0.5 * noise.pow(2) - log_std - LOG_SQRT_2PI
         # Enforcing Action Bound
         log_prob = log_prob - torch.log(self.action_scale * (1 - y_t.pow(2)) + 1e-6)
         return action, log_prob.sum(1, keepdim=True)
 
     def deterministic_action(self, x, h=None):  # ALH: h
-        """tanh of the mean, rescaled: the evaluation action (it draws no random numbers)."""
+        """tanh of the mean, rescaled: the evaluation's action."""
         mean, _ = self(x, h)  # ALH
         return torch.tanh(mean) * self.action_scale + self.action_bias
 
 
-def soft_q_target(data, h, actor, qf1_target, qf2_target, alpha, gamma):  # ALH: h
-    """r + (1 - d) gamma (min Q_targ(s', a') - alpha log pi(a'|s')) with a' ~ pi(.|s'); ``h``, the hypotheses
-    of the batch's samples, serves s' as it serves s."""
-    with torch.no_grad():
-        next_state_actions, next_state_log_pi = actor.get_action(data["next_obs"], h)  # ALH: h
-        qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h)  # ALH: h
-        qf2_next_target = qf2_target(data["next_obs"], next_state_actions, h)  # ALH: h
-        min_qf_next_target = torch.min(qf1_next_target, qf2_next_target) - alpha * next_state_log_pi
-        return data["rewards"] + (1 - data["dones"]) * gamma * min_qf_next_target
-
-
-def policy_loss(actor, qf1, qf2, s, h, alpha):  # ALH: h
-    """mean(alpha log pi(a|s) - min(Q1, Q2)(s, a)) with a ~ pi(.|s), reparameterised."""
-    pi, log_pi = actor.get_action(s, h)  # ALH: h
-    min_qf_pi = torch.min(qf1(s, pi, h), qf2(s, pi, h))  # ALH: h
-    return ((alpha * log_pi) - min_qf_pi).mean()
-
-
-def temperature_loss(actor, log_alpha, s, h, target_entropy):  # ALH: h
-    """mean(-alpha (log pi(a|s) + target entropy)) with a fresh a ~ pi(.|s); only log_alpha gets a gradient."""
-    with torch.no_grad():
-        _, log_pi = actor.get_action(s, h)  # ALH: h
-    return (-log_alpha.exp() * (log_pi + target_entropy)).mean()
-
-
-def evaluate(actor, model, args, device, eval_seed, capture_states=False, scaling=None,  # ALH: model
-             hypothesis_input=None):  # ALH
-    """(returns, episodes, last h') of deterministic episodes (tanh of the policy's mean) whose h' starts at the live
-    h_0 in every episode (in the first only with --authors-rollout) and adapts unless --no-adaptation."""
-    env = make_env(args.env_id, eval_seed, 0, False, "", model, adaptive=args.adaptation,  # ALH: model, adaptation
-                   reset_hypothesis=not args.authors_rollout, scaling=scaling, hypothesis_input=hypothesis_input)()
-    return evaluate_actor(env, actor, device, args.eval_episodes, eval_seed, bias_scheme_eval_options(args.bias_scheme),
-                          capture_states, scaling, act=actor.deterministic_action, clip=False)
-
-
-def twin_q_min(qf1, qf2, h, device, scaling=None):  # ALH: h
-    """min(Q1, Q2)(s, a, h) of numpy raw states and actions: what value curves read."""
-    return value_reader(lambda s, a, hs: torch.min(qf1(s, a, hs), qf2(s, a, hs)), h, device, scaling)  # ALH
-
-
-def build_agent(args, obs_dim, action_space, device):
-    """The actor and the two soft Q networks for states of ``obs_dim`` entries (without h')."""
-    h_dim = args.hypothesis_dim if args.hypothesis else 0  # ALH
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH: h's width
-    qf1 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)  # ALH: h's width
-    qf2 = SoftQNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)  # ALH: h's width
-    return actor, qf1, qf2
+def evaluate(actor, model, args, seed, inputs, capture_states=False):  # ALH: model
+    """(returns, episodes, last h') of deterministic episodes (tanh of the mean); h' starts at h_0
+    in each episode (the first only, with --authors-rollout) and adapts unless --no-adaptation."""
+    adaptive, reset_h = args.adaptation, not args.authors_rollout  # ALH
+    env = make_env(args.env_id, seed, 0, False, "", inputs, model, adaptive, reset_h)()  # ALH
+    device = actor.action_scale.device
+    act, n = actor.deterministic_action, args.eval_episodes
+    return evaluate_actor(env, actor, device, n, seed, inputs, capture_states, act, clip=False)
 
 
 def main(args: Args):
     check_args(args)
-    env_kwargs = bias_scheme_kwargs(args.bias_scheme)
-    obs_space, action_space = check_env_spaces(args.env_id, env_kwargs, "SAC")
-    run = Run(args, "sac_alh", name=f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}")
-    outputs = EvalOutputs(run.dir, args.save_eval_states, args.save_value_curves, run.checkpoint)
-    obs_dim, scaling = obs_space.shape[0], obs_map(obs_space, args.scale_bounded_obs, args.normalize_obs)
-    hyp_input = hypothesis_input(obs_space, args.scale_bounded_obs, args.hypothesis_input_scale, scaling)  # ALH
+    obs_space, action_space = check_env_spaces(args.env_id, "SAC", args.bias_scheme)
+    run = Run(args, "sac_alh", f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}")
+    outputs = EvalOutputs(run)  # eval_states.npz, value_curves.npz, the last h'
+    inputs = run_inputs(obs_space, args)  # --bias-scheme, the states the networks and M read
+    obs_dim, action_dim = obs_space.shape[0], action_space.shape[0]
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -286,101 +201,81 @@ def main(args: Args):
     torch.backends.cudnn.deterministic = args.torch_deterministic
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = training_device(args.cuda)
-    fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
-    # ALH: the hypothesis model (encoder M, denoiser phi, global hypothesis h_0) with its two optimisers
-    model = HypothesisModel(obs_dim, action_space.shape[0], hypothesis_dim=args.hypothesis_dim,  # ALH
-                            hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
-                            h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
-                            noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
-                            fused=fused).to(device) if args.hypothesis else None
+    model = hypothesis_source(args, obs_dim, action_dim, device)  # ALH: M, phi and h_0
 
-    # env setup: SAME_STEP autoreset, so that every step is one real transition and the episode's last obs is final_obs
+    # env setup: SAME_STEP autoreset, so that a step is one transition and episodes end in final_obs
     envs = gym.vector.SyncVectorEnv(
-        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, model, args.adaptive, env_kwargs,  # ALH
-                  scaling=scaling, hypothesis_input=hyp_input)],  # ALH
+        [make_env(args.env_id, args.seed, 0, args.capture_video, run.dir, inputs, model, args.adaptive)],  # ALH
         autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
     )
 
-    actor, qf1, qf2 = build_agent(args, obs_dim, action_space, device)
-    qf1_target, qf2_target = build_agent(args, obs_dim, action_space, device)[1:]
+    h_dim = args.hypothesis_dim if args.hypothesis else 0  # ALH
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH
+    qf1 = SoftQNetwork(obs_dim, action_dim, h_dim, args.hidden_dim).to(device)  # ALH
+    qf2 = SoftQNetwork(obs_dim, action_dim, h_dim, args.hidden_dim).to(device)  # ALH
+    Actor(obs_dim, action_space, h_dim, args.hidden_dim)  # ALH: as the published runs drew
+    qf1_target = SoftQNetwork(obs_dim, action_dim, h_dim, args.hidden_dim).to(device)  # ALH
+    qf2_target = SoftQNetwork(obs_dim, action_dim, h_dim, args.hidden_dim).to(device)  # ALH
     qf1_target.load_state_dict(qf1.state_dict())
     qf2_target.load_state_dict(qf2.state_dict())
+    nets = dict(actor=actor, qf1=qf1, qf2=qf2, qf1_target=qf1_target, qf2_target=qf2_target)
     # ALH: the --no-detach ablation: the actor's and the critics' losses also train M's encoder
-    encoder = list(model.encoder.parameters()) if model is not None and not args.detach else []  # ALH
-    q_optimizer = torch.optim.Adam(list(qf1.parameters()) + list(qf2.parameters()) + encoder, lr=args.q_lr,  # ALH
-                                   fused=fused)
-    actor_optimizer = torch.optim.Adam(list(actor.parameters()) + encoder, lr=args.policy_lr, fused=fused)  # ALH
+    encoder = list(model.encoder.parameters()) if args.hypothesis and not args.detach else []  # ALH
+    q_params = list(qf1.parameters()) + list(qf2.parameters()) + encoder  # ALH: encoder
+    q_optimizer = torch.optim.Adam(q_params, lr=args.q_lr, fused=True)  # fused: +16% on CPU
+    actor_params = list(actor.parameters()) + encoder  # ALH: encoder
+    actor_optimizer = torch.optim.Adam(actor_params, lr=args.policy_lr, fused=True)
     online = list(qf1.parameters()) + list(qf2.parameters())
     targets = list(qf1_target.parameters()) + list(qf2_target.parameters())
 
-    # Automatic entropy tuning. alpha stays a tensor on the device: CleanRL's alpha.item() after every
-    # alpha step would wait for the device.
+    # Automatic entropy tuning
     if args.autotune:
         target_entropy = -float(np.prod(envs.single_action_space.shape))
         log_alpha = torch.zeros(1, requires_grad=True, device=device)
         alpha = log_alpha.detach().exp()
-        a_optimizer = torch.optim.Adam([log_alpha], lr=args.q_lr, fused=fused)
+        a_optimizer = torch.optim.Adam([log_alpha], lr=args.q_lr, fused=True)
     else:
         alpha = torch.full((1,), args.alpha, device=device)
 
-    rb = ReplayBuffer(args.buffer_size, obs_dim, action_space.shape[0], device)
+    rb = ReplayBuffer(args.buffer_size, obs_dim, action_dim, device)
     b_mini = mini_batch_size(args.batch_size, args.mini_batch_size)  # ALH
 
     if (saved := run.checkpoint) is not None:
-        for net, key in [(actor, "actor"), (qf1, "qf1"), (qf2, "qf2"), (qf1_target, "qf1_target"),
-                         (qf2_target, "qf2_target"), (q_optimizer, "q_optimizer"),
-                         (actor_optimizer, "actor_optimizer")]:
-            net.load_state_dict(saved[key])
+        for name, net in dict(nets, q_optimizer=q_optimizer, actor_optimizer=actor_optimizer).items():
+            net.load_state_dict(saved[name])
         if args.autotune:
             with torch.no_grad():
                 log_alpha.copy_(saved["log_alpha"])
             a_optimizer.load_state_dict(saved["a_optimizer"])
             alpha = log_alpha.detach().exp()
-        envs, obs = resume_training(saved, envs, rb, model, device, scaling, hyp_input)  # ALH: model, hyp_input
+        envs, obs = resume_training(saved, envs, rb, model, device, inputs)  # ALH: model
     else:
         # TRY NOT TO MODIFY: start the game
         obs, _ = envs.reset(seed=args.seed)
 
     def networks():
-        """What the model file holds: every network and the last evaluation's h'."""
-        state = {"actor": actor.state_dict(), "qf1": qf1.state_dict(), "qf2": qf2.state_dict(),
-                 "qf1_target": qf1_target.state_dict(), "qf2_target": qf2_target.state_dict(),
-                 "last_eval_h": outputs.last_h}  # ALH: the last evaluation's h'
+        """What the model file holds: the networks, log_alpha, M and the last evaluation's h'."""
+        state = {name: net.state_dict() for name, net in nets.items()}
         if args.autotune:
             state["log_alpha"] = log_alpha.detach().cpu()
-        if model is not None:  # ALH
-            state["hypothesis_model"] = model.state_dict()  # ALH
-        if args.normalize_obs:
-            state["obs_normalization"] = scaling.state_dict()
-        return state
+        return {**state, **online_entries(outputs, model, inputs)}  # ALH: model
 
-    losses, hyp_losses = {}, {}  # ALH: hyp_losses
+    losses, hyp_losses = {}, {}  # ALH
     for global_step in run.steps():
-        if args.normalize_obs and global_step == args.learning_starts:  # fixed from here on: the warm-up's statistics
-            obs = fit_obs_normalization(scaling, rb, obs, run.dir, run.say)
+        if args.normalize_obs and global_step == args.learning_starts:  # from now on, the warm-up's
+            obs = fit_obs_normalization(inputs.obs, rb, obs, run.dir, run.say)
         s_obs, h_obs = split_observation(obs, obs_dim)  # ALH: [s, h'] (h' empty without hypotheses)
         # ALGO LOGIC: put action logic here
         if global_step < args.learning_starts:
-            if args.bias_scheme:
-                actions = np.zeros((envs.num_envs, *envs.single_action_space.shape), dtype=np.float32)
-            else:
-                actions = np.array([envs.single_action_space.sample() for _ in range(envs.num_envs)])
-        else:
-            # Sampled from the policy, also under the bias scheme: SAC's exploration is its policy's entropy,
-            # and there is no separate exploration noise to switch off as TD3 does.
+            actions = np.array([envs.single_action_space.sample() for _ in range(envs.num_envs)])
+            if args.bias_scheme:  # zero warm-up actions
+                actions = np.zeros_like(actions)
+        else:  # the policy's samples, under the bias scheme too
             with torch.no_grad():
-                h = None  # ALH
-                if model is not None:  # ALH: ALH-a acts on the adaptive h' of the observation; ALH-g on the live
-                    # h_0, or with --authors-rollout on the stale h' that the last evaluation left.
-                    if args.adaptive:  # ALH
-                        h = torch.as_tensor(h_obs, dtype=torch.float32, device=device)  # ALH
-                    elif args.authors_rollout and outputs.last_h is not None:  # ALH
-                        h = outputs.last_h.to(device).expand(len(obs), -1)  # ALH
-                    else:  # ALH
-                        h = model.h0.detach().expand(len(obs), -1)  # ALH
-                actions, _ = actor.get_action(torch.as_tensor(s_obs, dtype=torch.float32, device=device), h)  # ALH
+                h = acting_h(args, model, h_obs, outputs.last_h, device)  # ALH: h' or h_0
+                actions, _ = actor.get_action(torch.Tensor(s_obs).to(device), h)  # ALH: h
                 actions = actions.cpu().numpy()
 
         # TRY NOT TO MODIFY: execute the game and log data.
@@ -392,8 +287,8 @@ def main(args: Args):
         for i in np.flatnonzero(infos.get("_final_obs", [])):
             real_next_obs[i] = infos["final_obs"][i]
         dones = terminations | truncations if args.truncation_as_terminal else terminations
-        rb.add(obs=s_obs, next_obs=split_observation(real_next_obs, obs_dim)[0], actions=actions,  # ALH: s of [s, h']
-               rewards=rewards, dones=dones)
+        real_next_s = split_observation(real_next_obs, obs_dim)[0]  # ALH: s of [s, h']
+        rb.add(obs=s_obs, next_obs=real_next_s, actions=actions, rewards=rewards, dones=dones)
         obs = next_obs
 
         # ALGO LOGIC: training.
@@ -402,15 +297,23 @@ def main(args: Args):
             s, a, r = data["obs"], data["actions"], data["rewards"]
             h = None  # ALH
             if model is not None:  # ALH: the weak-model step, then one localized h per sample
-                s_m = s if hyp_input is None else hyp_input(s)  # ALH: the states M reads (--hypothesis-input-scale)
+                s_m = s if inputs.hypothesis is None else inputs.hypothesis(s)  # ALH: M's states
                 if global_step % args.delta_mem == 0:  # ALH
                     hyp_losses = model.weak_model_update(s_m, a, r)  # ALH
                 indices = model.localization_indices(args.batch_size, b_mini)  # ALH
-                h = model.localized(s_m, a, r, b_mini, indices, detach=args.detach,  # ALH
-                                    localization=args.localization)  # ALH
-            # ALH: the same h'_i serves s_i and s'_i
-            next_q_value = soft_q_target(data, None if h is None else h.detach(), actor, qf1_target, qf2_target,  # ALH
-                                         alpha, args.gamma)
+                h = model.localized(  # ALH
+                    s_m, a, r, b_mini, indices, args.detach, args.localization
+                )
+            with torch.no_grad():
+                h_next = None if h is None else h.detach()  # ALH: h'_i serves s_i and s'_i
+                next_state_actions, next_state_log_pi = actor.get_action(  # ALH: h_next
+                    data["next_obs"], h_next
+                )
+                qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h_next)  # ALH: h
+                qf2_next_target = qf2_target(data["next_obs"], next_state_actions, h_next)  # ALH: h
+                min_qf_next_target = torch.min(qf1_next_target, qf2_next_target)
+                min_qf_next_target = min_qf_next_target - alpha * next_state_log_pi
+                next_q_value = r + (1 - data["dones"]) * args.gamma * min_qf_next_target
 
             qf1_a_values = qf1(s, a, h)  # ALH: h
             qf2_a_values = qf2(s, a, h)  # ALH: h
@@ -424,21 +327,22 @@ def main(args: Args):
             q_optimizer.step()
 
             if global_step % args.policy_frequency == 0:  # TD 3 Delayed update support
-                # the actor steps need no gradient for the critics' weights: skip computing it
-                qf1.requires_grad_(False)
+                qf1.requires_grad_(False)  # no gradient of the critics' weights
                 qf2.requires_grad_(False)
-                for _ in range(args.policy_frequency):  # compensate for the delay by doing 'policy_frequency' steps
-                    if model is not None and not args.detach:  # ALH: the last step changed M in place:
-                        # rebuild h' (same multisets) for this actor step
-                        h = model.localized(s_m, a, r, b_mini, indices, detach=False,  # ALH
-                                            localization=args.localization)
-                    actor_loss = policy_loss(actor, qf1, qf2, s, h, alpha)  # ALH: h
+                for _ in range(args.policy_frequency):  # compensate for the delay: that many steps
+                    if args.hypothesis and not args.detach:  # ALH: the last step changed M
+                        h = model.localized(s_m, a, r, b_mini, indices, False, args.localization)  # ALH
+                    pi, log_pi = actor.get_action(s, h)  # ALH: h
+                    min_qf_pi = torch.min(qf1(s, pi, h), qf2(s, pi, h))  # ALH: h
+                    actor_loss = ((alpha * log_pi) - min_qf_pi).mean()
                     actor_optimizer.zero_grad()
                     actor_loss.backward()
                     actor_optimizer.step()
 
                     if args.autotune:
-                        alpha_loss = temperature_loss(actor, log_alpha, s, h, target_entropy)  # ALH: h
+                        with torch.no_grad():
+                            _, log_pi = actor.get_action(s, h)  # ALH: h
+                        alpha_loss = (-log_alpha.exp() * (log_pi + target_entropy)).mean()
                         a_optimizer.zero_grad()
                         alpha_loss.backward()
                         a_optimizer.step()
@@ -453,44 +357,49 @@ def main(args: Args):
                 with torch.no_grad():
                     torch._foreach_lerp_(targets, online, args.tau)
 
-            losses.update(qf1_loss=qf1_loss.detach(), qf2_loss=qf2_loss.detach(), qf_loss=qf_loss.detach() / 2.0)
+            losses.update(qf1_loss=qf1_loss.detach(), qf2_loss=qf2_loss.detach())
+            losses["qf_loss"] = qf_loss.detach() / 2.0
             if (global_step + 1) % args.log_frequency == 0:
-                check_finite({**losses, **hyp_losses}, global_step, run.dir)  # ALH: hyp_losses
-                run.writer.add_scalar("losses/qf1_values", qf1_a_values.mean().item(), global_step)
-                run.writer.add_scalar("losses/qf2_values", qf2_a_values.mean().item(), global_step)
-                run.writer.add_scalar("losses/alpha", alpha.item(), global_step)
-                run.log_losses(losses, global_step)
-                run.log_losses(hyp_losses, global_step, "hypothesis")  # ALH
+                qf1_values, qf2_values = qf1_a_values.detach().mean(), qf2_a_values.detach().mean()
+                losses.update(qf1_values=qf1_values, qf2_values=qf2_values, alpha=alpha)
+                run.log_losses(losses, global_step, hyp_losses)  # ALH: hyp_losses
 
         if run.evaluation_due(global_step):
             step = global_step + 1
-            returns, episodes, last_h = evaluate(actor, model, args, device, args.seed + 100_000 + step,  # ALH: model
-                                                 args.save_eval_states, scaling, hyp_input)  # ALH: hyp_input
+            seed, capture = args.seed + 100_000 + step, args.save_eval_states
+            returns, episodes, last_h = evaluate(actor, model, args, seed, inputs, capture)  # ALH
             run.record_evaluation(step, returns)
-            outputs.record(step, episodes, last_h, lambda h: twin_q_min(qf1, qf2, h, device, scaling))  # ALH: h'
+            value_of = partial(value_reader, [qf1, qf2], device=device, scaling=inputs.obs)
+            outputs.record(step, episodes, last_h, value_of)  # ALH: last_h
 
         if run.checkpoint_due(global_step):
-            state = {**networks(), **outputs.state_dict(), **hypothesis_checkpoint(model), "obs": obs,  # ALH: model
-                     "q_optimizer": q_optimizer.state_dict(), "actor_optimizer": actor_optimizer.state_dict(),
-                     "replay_buffer": rb.state_dict(), "envs": snapshot_envs(envs)}
+            state = {**networks(), **online_checkpoint(obs, envs, rb, model, outputs)}  # ALH: model
+            state.update(q_optimizer=q_optimizer.state_dict())
+            state.update(actor_optimizer=actor_optimizer.state_dict())
             if args.autotune:
                 state["a_optimizer"] = a_optimizer.state_dict()
-            run.save_checkpoint(global_step + 1, state, device, losses={**losses, **hyp_losses})  # ALH: hyp_losses
+            run.save_checkpoint(global_step + 1, state, device, {**losses, **hyp_losses})  # ALH
 
     run.finish(networks())
     envs.close()
     return run.eval_rows
 
 
+def load_model(path, device=None, **flags):
+    """A model file with the networks of its flags: --evaluate-model's and experiments' door."""
+    f = ModelFile(path, Args, "sac_alh", "SAC", device, **flags)
+    dims = f.obs_dim, f.action_space.shape[0], f.h_dim  # ALH: f.h_dim
+    qf1, qf2 = SoftQNetwork(*dims, f.args.hidden_dim), SoftQNetwork(*dims, f.args.hidden_dim)
+    actor = Actor(f.obs_dim, f.action_space, f.h_dim, f.args.hidden_dim)  # ALH: f.h_dim
+    return f.load(actor=actor, qf1=qf1, qf2=qf2)
+
+
 def evaluate_model(args: Args):
-    """--evaluate-model: the model file's actor, rebuilt from the file's own flags, over --eval-episodes."""
-    check_model_evaluation(args)
+    """--evaluate-model: the file's actor, built from the file's own flags, over --eval-episodes."""
+    flags = evaluation_flags(args)  # refuses the flags the model file holds
     check_args(args)
-    file = ModelFile(args, Args, "sac_alh", "SAC")
-    actor = build_agent(file.args, file.obs_dim, file.action_space, file.device)[0]
-    file.load(actor)
-    return file.report(evaluate(actor, file.model, file.args, file.device, args.seed + 200_000, scaling=file.scaling,
-                                hypothesis_input=file.hypothesis_input)[0])  # ALH: M and the states it reads
+    f = load_model(args.evaluate_model, **flags)
+    return f.report(evaluate(f.actor, f.model, f.args, args.seed + 200_000, f.inputs)[0])  # ALH
 
 
 if __name__ == "__main__":

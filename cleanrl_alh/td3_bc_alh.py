@@ -1,14 +1,11 @@
-# Offline TD3+BC augmented with hypotheses (ALH+BC, Appendix C of "Augmenting Decision with Hypothesis
-# in RL", ICML 2024: the authors' offline memTD3), in the style of CleanRL and of CORL's td3_bc.py.
-# ALH+BC: default; ALH: --no-bc; TD3+BC: --no-hypothesis; BC: --bc-only.
-# Trains on a Minari dataset found locally; evaluates in the dataset's environment, whose spec the saved model keeps
-# (--evaluate-model needs the model file alone). The run plumbing lives in cleanrl_alh/plumbing, everything about
-# hypotheses in alh_wrappers. `grep -n "# ALH"` lists every line that exists for hypotheses.
+# Offline TD3+BC with hypotheses (ALH+BC, the ALH paper's Appendix C: the authors' offline memTD3),
+# in the shape of CleanRL and CORL's td3_bc.py: ALH+BC by default, ALH: --no-bc, TD3+BC:
+# --no-hypothesis, BC: --bc-only. It trains on a local Minari dataset and evaluates in the dataset's
+# env, whose spec the model file keeps. `grep -n "# ALH"` lists ALH's lines.
 import os
 import random
 import time
 from dataclasses import dataclass
-from typing import Literal
 
 import gymnasium as gym
 import numpy as np
@@ -16,44 +13,35 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
+from alh_wrappers import HypothesisObservationWrapper
 from cleanrl_alh.plumbing.checkpoints import (
     hypothesis_checkpoint,
-    load_checkpoint,
     load_hypothesis_checkpoint,
     load_weights,
-    saved_args,
     set_rng_state,
 )
-from cleanrl_alh.plumbing.checks import (
-    check_alh_only,
-    check_mini_batch,
-    check_model_evaluation,
-    check_ranges,
-    given_flags,
-    mini_batch_size,
-)
+from cleanrl_alh.plumbing.checks import check_alh_only, check_mini_batch, check_ranges, given_flags
 from cleanrl_alh.plumbing.command_line import one_sentence_errors, parse_command_line
 from cleanrl_alh.plumbing.errors import ConfigError
-from cleanrl_alh.plumbing.evaluation import evaluate_actor, evaluation_mode, training_device
-from cleanrl_alh.plumbing.files import check_finite
-from cleanrl_alh.plumbing.minari_datasets import load_dataset, model_file_env
+from cleanrl_alh.plumbing.evaluation import evaluate_actor
+from cleanrl_alh.plumbing.hypotheses import HypothesisArgs, hypothesis_source, mini_batch_size, uses_hypothesis
+from cleanrl_alh.plumbing.minari_datasets import load_dataset
+from cleanrl_alh.plumbing.model_files import ModelFile, evaluation_flags
 from cleanrl_alh.plumbing.rules import LEARNER_RULES, non_negative, positive
 from cleanrl_alh.plumbing.run import Run
 from cleanrl_alh.plumbing.run_args import RunArgs
 
 
 @dataclass
-class Args(RunArgs):
+class Args(HypothesisArgs, RunArgs):
     exp_name: str = os.path.basename(__file__)[: -len(".py")]
     """the name of this experiment"""
     save_model: bool = False
-    """whether to save the model (actor, critics, targets, hypothesis model, state statistics, evaluation env spec) into
-    `runs/{run_name}`"""
+    """whether to save the model (with the state statistics, the eval env) into `runs/{run_name}`"""
 
     # Algorithm specific arguments
     dataset_id: str = "alh-small/hopper/medium-v0"
-    """the id of a Minari dataset under MINARI_DATASETS_PATH (e.g. made by experiments.offline.make_datasets)"""
+    """the id of a Minari dataset under MINARI_DATASETS_PATH (experiments.offline.make_datasets')"""
     total_timesteps: int = 1000000
     """total number of gradient steps"""
     learning_rate: float = 3e-4
@@ -69,62 +57,26 @@ class Args(RunArgs):
     noise_clip: float = 0.5
     """noise clip parameter of the Target Policy Smoothing Regularization"""
     policy_frequency: int = 2
-    """the frequency of training policy (delayed); BC keeps it, as the authors removed only the critic"""
+    """the frequency of training policy (delayed); BC keeps it (the authors removed the critic)"""
     alpha: float = 2.5
     """TD3+BC's alpha: the critic term is weighted by lambda = alpha / mean |Q1(s, pi(s))|"""
     normalize_states: bool = True
-    """normalise states with the dataset's per-dimension mean and std + 1e-3 (training and evaluation)"""
+    """normalise states by the dataset's mean and std + 1e-3 (in training and in evaluation)"""
     hidden_dim: int = 256
     """width of the actor's and the critics' two hidden layers"""
     bc: bool = True
-    """add the behaviour cloning term to the actor loss; --no-bc is ALH (or TD3 with --no-hypothesis)"""
+    """add the behaviour cloning term to the actor loss; --no-bc: ALH (with --no-hypothesis: TD3)"""
     bc_only: bool = False
-    """behaviour cloning alone (BC): the actor's MSE to the dataset action, no critic, no hypothesis"""
-
-    # ALH specific arguments
-    hypothesis: bool = True
-    """augment actor and critics with hypotheses (ALH+BC, ALH); --no-hypothesis is TD3+BC (or TD3)"""
-    detach: bool = True
-    """hypotheses fed to actor and critics carry no gradient; --no-detach is the ablation"""
-    localization: bool = True
-    """one localized hypothesis per batch sample; --no-localization: one M(o) per batch (ablation)"""
-    adaptation: bool = True
-    """evaluation adapts h' after every step; --no-adaptation keeps h_0 fixed (ablation)"""
-    authors_rollout: bool = False
-    """reproduce the authors' evaluation quirk: h' is reset to h_0 once per evaluation, not at every episode"""
-    hypothesis_dim: int = 64
-    """size d_H of a hypothesis"""
-    hypothesis_hidden_dim: int = 256
-    """width H of the encoder M and the denoiser phi"""
-    hypothesis_learning_rate: float = 3e-4
-    """Adam learning rate of M and phi"""
-    h0_learning_rate: float = 3e-4
-    """Adam learning rate of the global hypothesis h_0"""
-    delta_mem: int = 10
-    """one weak-model update every delta_mem gradient steps"""
-    mini_batch_size: int | None = None
-    """B_mini, size of each localized multiset (default: batch_size // 2)"""
-    sigma: float = 1.0
-    """weight of the diversity term of the weak-model loss"""
-    hypothesis_noise_scale: float = 0.2
-    """denoising noise std, as a fraction of each dimension's range within the set"""
-    hypothesis_distance: Literal["mse", "l2"] = "mse"
-    """D(o, h): 'mse' (the authors' code) or 'l2' (the paper's Eq. 4)"""
-
-    # Evaluation, outputs and checkpoints
-    eval_frequency: int = 5000
-    """evaluate the policy every this many gradient steps"""
-    evaluate_model: str | None = None
-    """only evaluate this model file (written by --save-model) for --eval-episodes episodes, then exit (needs no
-    dataset)"""
+    """behaviour cloning alone (BC): the actor's MSE to the dataset's action, no critic, no h"""
 
 
 # Flags that only mean something with hypotheses.
 ABLATION_FIELDS = ["detach", "localization", "adaptation", "authors_rollout"]
-HYPOTHESIS_FIELDS = ABLATION_FIELDS + ["hypothesis_dim", "hypothesis_hidden_dim", "hypothesis_learning_rate",
-                                       "h0_learning_rate", "delta_mem", "mini_batch_size", "sigma",
-                                       "hypothesis_noise_scale", "hypothesis_distance"]
-# Every numeric flag and what it must be, checked before anything is built (a test walks them all).
+HYPOTHESIS_FIELDS = ABLATION_FIELDS + [
+    "hypothesis_dim", "hypothesis_hidden_dim", "hypothesis_learning_rate", "h0_learning_rate",
+    "delta_mem", "mini_batch_size", "sigma", "hypothesis_noise_scale", "hypothesis_distance",
+]
+# Each numeric flag's rule, checked before anything is built.
 NUMERIC_RULES = {
     **LEARNER_RULES,
     "learning_rate": (positive, "positive"),
@@ -140,17 +92,14 @@ def check_args(args: Args) -> None:
     check_ranges(args, NUMERIC_RULES)
     changed = given_flags(args, HYPOTHESIS_FIELDS)
     if args.bc_only and not args.bc:
-        raise ConfigError("--bc-only and --no-bc contradict each other: BC is the behaviour cloning term alone.")
+        raise ConfigError("--bc-only and --no-bc contradict each other: BC is the behaviour "
+                          "cloning term alone.")
     if args.bc_only and changed:
-        raise ConfigError(f"--bc-only trains no critic and no hypothesis, so {', '.join(changed)} cannot apply; "
-                          f"drop {'them' if len(changed) > 1 else 'it'}.")
+        raise ConfigError(f"--bc-only trains no critic and no hypothesis, so {', '.join(changed)} "
+                          f"cannot apply; drop {'them' if len(changed) > 1 else 'it'}.")
     check_alh_only(args, ABLATION_FIELDS)
     if uses_hypothesis(args):  # ALH
         check_mini_batch(args.batch_size, args.mini_batch_size)  # ALH
-
-
-def uses_hypothesis(args: Args) -> bool:  # ALH
-    return args.hypothesis and not args.bc_only  # ALH
 
 
 def flatten_episodes(dataset):
@@ -181,7 +130,7 @@ def state_statistics(obs, normalize):
 
 
 def reference_scores(dataset):
-    """(ref_min_score, ref_max_score) from the dataset's metadata, or None (then raw returns only)."""
+    """(ref_min_score, ref_max_score) of the dataset's metadata, or None (then raw returns only)."""
     metadata = dataset.storage.metadata
     low, high = metadata.get("ref_min_score"), metadata.get("ref_max_score")
     if low is None or high is None or not np.isfinite([low, high]).all() or low == high:
@@ -199,19 +148,21 @@ def normalizer(ref):
 
 
 def to_tensors(data, obs_mean, obs_std, device):
-    """The dataset once on the training device, states normalised: sampling never touches the host."""
-    rows = {**data, "obs": (data["obs"] - obs_mean) / obs_std, "next_obs": (data["next_obs"] - obs_mean) / obs_std}
-    return {name: torch.tensor(value, dtype=torch.float32, device=device) for name, value in rows.items()}
+    """The dataset once on the training device, states normalised: sampling never uses the host."""
+    rows = {**data, "obs": (data["obs"] - obs_mean) / obs_std}
+    rows["next_obs"] = (data["next_obs"] - obs_mean) / obs_std
+    return {k: torch.tensor(v, dtype=torch.float32, device=device) for k, v in rows.items()}
 
 
-def make_eval_env(env_spec, obs_mean, obs_std, model=None, adaptive=True, reset_hypothesis=True):  # ALH: model
-    """The dataset's evaluation environment (its EnvSpec) seeing the training statistics; h' then adapts on
-    normalised states."""
+def make_eval_env(env_spec, obs_mean, obs_std, model=None, adaptive=True, reset_h=True):  # ALH
+    """The dataset's evaluation environment (its EnvSpec) seeing the training statistics; h' then
+    adapts on normalised states."""
     env = gym.make(env_spec)
     space = gym.spaces.Box(-np.inf, np.inf, env.observation_space.shape, np.float32)
-    env = gym.wrappers.TransformObservation(env, lambda o: ((o - obs_mean) / obs_std).astype(np.float32), space)
+    normalised = lambda o: ((o - obs_mean) / obs_std).astype(np.float32)  # noqa: E731
+    env = gym.wrappers.TransformObservation(env, normalised, space)
     if model is not None:  # ALH: observations become [s, h'], h' adapting after every step
-        env = HypothesisObservationWrapper(env, model, adaptive=adaptive, reset_hypothesis=reset_hypothesis)  # ALH
+        env = HypothesisObservationWrapper(env, model, adaptive, reset_h)  # ALH
     return env
 
 
@@ -237,10 +188,10 @@ class Actor(nn.Module):
         self.fc2 = nn.Linear(hidden_dim, hidden_dim)
         self.fc_mu = nn.Linear(hidden_dim, action_space.shape[0])
         # action rescaling
-        self.register_buffer("action_scale", torch.tensor((action_space.high - action_space.low) / 2.0,
-                                                          dtype=torch.float32))
-        self.register_buffer("action_bias", torch.tensor((action_space.high + action_space.low) / 2.0,
-                                                         dtype=torch.float32))
+        action_scale = (action_space.high - action_space.low) / 2.0
+        self.register_buffer("action_scale", torch.tensor(action_scale, dtype=torch.float32))
+        action_bias = (action_space.high + action_space.low) / 2.0
+        self.register_buffer("action_bias", torch.tensor(action_bias, dtype=torch.float32))
 
     def forward(self, x, h=None):  # ALH: h
         x = x if h is None else torch.cat([x, h], 1)  # ALH
@@ -250,30 +201,12 @@ class Actor(nn.Module):
         return x * self.action_scale + self.action_bias
 
 
-def build_agent(args, obs_dim, action_space, device):
-    h_dim = args.hypothesis_dim if uses_hypothesis(args) else 0  # ALH
-    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH: h's width
-    qf1 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)  # ALH: h's width
-    qf2 = QNetwork(obs_dim, action_space.shape[0], h_dim, args.hidden_dim).to(device)  # ALH: h's width
-    return actor, qf1, qf2
-
-
-def build_model(args, obs_dim, action_dim, device):  # ALH: M, phi and h_0 with their optimisers (None without)
-    if not uses_hypothesis(args):  # ALH
-        return None
-    return HypothesisModel(obs_dim, action_dim, hypothesis_dim=args.hypothesis_dim,  # ALH
-                           hidden_dim=args.hypothesis_hidden_dim, learning_rate=args.hypothesis_learning_rate,
-                           h0_learning_rate=args.h0_learning_rate, sigma=args.sigma,
-                           noise_scale=args.hypothesis_noise_scale, distance=args.hypothesis_distance,
-                           fused=True).to(device)
-
-
-def evaluate(actor, model, env_spec, obs_mean, obs_std, args, device, eval_seed):  # ALH: model
-    """Deterministic episodes from a fresh env; h' starts at the live h_0 in every episode (once per
-    evaluation with --authors-rollout) and adapts after each step unless --no-adaptation. Returns the returns."""
-    env = make_eval_env(env_spec, obs_mean, obs_std, model, adaptive=args.adaptation,  # ALH: model, adaptation
-                        reset_hypothesis=not args.authors_rollout)
-    return evaluate_actor(env, actor, device, args.eval_episodes, eval_seed)[0]
+def evaluate(actor, model, env_spec, obs_mean, obs_std, args, device, seed):  # ALH: model
+    """The returns of deterministic episodes from a fresh env; h' starts at the live h_0 in every
+    episode (once an evaluation, with --authors-rollout) and adapts unless --no-adaptation."""
+    reset_h = not args.authors_rollout  # ALH
+    env = make_eval_env(env_spec, obs_mean, obs_std, model, args.adaptation, reset_h)  # ALH: model
+    return evaluate_actor(env, actor, device, args.eval_episodes, seed)[0]
 
 
 def main(args: Args):
@@ -284,13 +217,16 @@ def main(args: Args):
     ref = reference_scores(dataset)
     score = normalizer(ref)
     obs_dim, action_space = arrays["obs"].shape[1], dataset.action_space
-    run = Run(args, "td3_bc_alh", name=f"{args.dataset_id.replace('/', '_')}__{args.exp_name}__{args.seed}__"
-                                       f"{int(time.time())}",
-              required=("args", "actor", "step", "rng", "run_name", "obs_mean", "eval_rows"), monitor_gym=False)
-    if run.checkpoint is not None and not (np.array_equal(run.checkpoint["obs_mean"].numpy(), obs_mean)
-                                           and np.array_equal(run.checkpoint["obs_std"].numpy(), obs_std)):
-        raise ConfigError(f"the dataset {args.dataset_id!r} changed since the checkpoint was written (other state "
-                          "statistics); start a fresh run.")
+    action_dim = action_space.shape[0]
+    dataset_name = args.dataset_id.replace("/", "_")
+    run_name = f"{dataset_name}__{args.exp_name}__{args.seed}__{int(time.time())}"
+    required = ("args", "actor", "step", "rng", "run_name", "obs_mean", "eval_rows")
+    run = Run(args, "td3_bc_alh", run_name, required=required, monitor_gym=False)
+    saved = run.checkpoint
+    if saved is not None and not (np.array_equal(saved["obs_mean"].numpy(), obs_mean)
+                                  and np.array_equal(saved["obs_std"].numpy(), obs_std)):
+        raise ConfigError(f"the dataset {args.dataset_id!r} changed since the checkpoint was "
+                          "written (other state statistics); start a fresh run.")
 
     # TRY NOT TO MODIFY: seeding
     random.seed(args.seed)
@@ -299,54 +235,62 @@ def main(args: Args):
     torch.backends.cudnn.deterministic = args.torch_deterministic
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = training_device(args.cuda)
-    fused = True  # fused Adam: measured +16% on a plain TD3 update on CPU
+    device = torch.device("cuda" if torch.cuda.is_available() and args.cuda else "cpu")
 
     buffer = to_tensors(arrays, obs_mean, obs_std, device)
     n_rows = len(arrays["obs"])
-    action_low_t = torch.as_tensor(action_space.low, dtype=torch.float32, device=device)
-    action_high_t = torch.as_tensor(action_space.high, dtype=torch.float32, device=device)
-    model = build_model(args, obs_dim, action_space.shape[0], device)  # ALH: M, phi and h_0 (None without)
+    action_low = torch.as_tensor(action_space.low, dtype=torch.float32, device=device)
+    action_high = torch.as_tensor(action_space.high, dtype=torch.float32, device=device)
+    model = hypothesis_source(args, obs_dim, action_dim, device)  # ALH: M, phi and h_0 (or None)
     critic = not args.bc_only
 
-    actor, qf1, qf2 = build_agent(args, obs_dim, action_space, device)
+    h_dim = args.hypothesis_dim if model is not None else 0  # ALH
+    actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH
+    qf1 = QNetwork(obs_dim, action_dim, h_dim, args.hidden_dim).to(device)  # ALH
+    qf2 = QNetwork(obs_dim, action_dim, h_dim, args.hidden_dim).to(device)  # ALH
     actor_params = list(actor.parameters())
     networks = {"actor": actor}
     if critic:
-        target_actor, qf1_target, qf2_target = build_agent(args, obs_dim, action_space, device)
+        target_actor = Actor(obs_dim, action_space, h_dim, args.hidden_dim).to(device)  # ALH
+        qf1_target = QNetwork(obs_dim, action_dim, h_dim, args.hidden_dim).to(device)  # ALH
+        qf2_target = QNetwork(obs_dim, action_dim, h_dim, args.hidden_dim).to(device)  # ALH
         target_actor.load_state_dict(actor.state_dict())
         qf1_target.load_state_dict(qf1.state_dict())
         qf2_target.load_state_dict(qf2.state_dict())
-        networks.update(qf1=qf1, qf2=qf2, target_actor=target_actor, qf1_target=qf1_target, qf2_target=qf2_target)
+        networks.update(qf1=qf1, qf2=qf2, target_actor=target_actor)
+        networks.update(qf1_target=qf1_target, qf2_target=qf2_target)
         critic_params = list(qf1.parameters()) + list(qf2.parameters())
-        if model is not None and not args.detach:  # ALH: no-detach ablation: actor and critic losses also train M
+        if model is not None and not args.detach:  # ALH: the no-detach ablation: they also train M
             critic_params += list(model.encoder.parameters())  # ALH
             actor_params += list(model.encoder.parameters())  # ALH
-        q_optimizer = torch.optim.Adam(critic_params, lr=args.learning_rate, fused=fused)
+        q_optimizer = torch.optim.Adam(critic_params, lr=args.learning_rate, fused=True)
         online = list(qf1.parameters()) + list(qf2.parameters()) + list(actor.parameters())
-        targets = list(qf1_target.parameters()) + list(qf2_target.parameters()) + list(target_actor.parameters())
-    actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=fused)
-    optimizers = {"actor_optimizer": actor_optimizer, **({"q_optimizer": q_optimizer} if critic else {})}
+        targets = list(qf1_target.parameters()) + list(qf2_target.parameters())
+        targets += list(target_actor.parameters())
+    actor_optimizer = torch.optim.Adam(actor_params, lr=args.learning_rate, fused=True)
+    optimizers = {"actor_optimizer": actor_optimizer}
+    if critic:
+        optimizers["q_optimizer"] = q_optimizer
     b_mini = mini_batch_size(args.batch_size, args.mini_batch_size)  # ALH
 
-    if run.checkpoint is not None:
-        load_weights(args.resume, "td3_bc_alh", run.checkpoint, {**networks, **optimizers})
-        load_hypothesis_checkpoint(model, run.checkpoint)  # ALH
-        set_rng_state(run.checkpoint["rng"], device)
+    if saved is not None:
+        load_weights(args.resume, "td3_bc_alh", saved, {**networks, **optimizers})
+        load_hypothesis_checkpoint(model, saved)  # ALH
+        set_rng_state(saved["rng"], device)
 
     def agent_state():
-        """What the model file holds: every network, and what evaluation needs without the dataset."""
+        """What the model file holds: the networks, and what evaluation needs without the dataset."""
         # env_spec, a JSON string: --evaluate-model rebuilds the evaluation env from it
-        state = {"dataset_id": args.dataset_id,
-                 "env_spec": env_spec.to_json(), "obs_mean": torch.as_tensor(obs_mean),
-                 "obs_std": torch.as_tensor(obs_std),
-                 "ref_min_score": None if ref is None else ref[0], "ref_max_score": None if ref is None else ref[1],
-                 **{key: module.state_dict() for key, module in networks.items()}}
+        state = {"dataset_id": args.dataset_id, "env_spec": env_spec.to_json()}
+        state.update(obs_mean=torch.as_tensor(obs_mean), obs_std=torch.as_tensor(obs_std))
+        low, high = (None, None) if ref is None else ref
+        state.update(ref_min_score=low, ref_max_score=high)
+        state.update({key: module.state_dict() for key, module in networks.items()})
         if model is not None:  # ALH
             state["hypothesis_model"] = model.state_dict()  # ALH
         return state
 
-    losses, hyp_losses = {}, {}  # ALH: hyp_losses
+    losses, hyp_losses = {}, {}  # ALH
     for global_step in run.steps():
         # ALGO LOGIC: training on a uniform batch of the dataset.
         idx = torch.randint(n_rows, (args.batch_size,), device=device)
@@ -355,17 +299,18 @@ def main(args: Args):
         h = None  # ALH
         if model is not None:  # ALH: the weak-model step, then one localized h per sample
             if global_step % args.delta_mem == 0:  # ALH
-                hyp_losses = model.weak_model_update(s, a, r)  # ALH: on normalised states and raw rewards
+                hyp_losses = model.weak_model_update(s, a, r)  # ALH: normalised states, raw rewards
             indices = model.localization_indices(args.batch_size, b_mini)  # ALH
-            h = model.localized(s, a, r, b_mini, indices, detach=args.detach, localization=args.localization)  # ALH
+            h = model.localized(s, a, r, b_mini, indices, args.detach, args.localization)  # ALH
 
         if critic:
             with torch.no_grad():
                 h_next = None if h is None else h.detach()  # ALH: the same h'_i serves s_i and s'_i
                 clipped_noise = (torch.randn_like(a) * args.policy_noise).clamp(
-                    -args.noise_clip, args.noise_clip) * target_actor.action_scale
-                next_state_actions = (target_actor(data["next_obs"], h_next) + clipped_noise).clamp(  # ALH: h
-                    action_low_t, action_high_t)
+                    -args.noise_clip, args.noise_clip
+                ) * target_actor.action_scale
+                next_state_actions = target_actor(data["next_obs"], h_next) + clipped_noise  # ALH
+                next_state_actions = next_state_actions.clamp(action_low, action_high)
                 qf1_next_target = qf1_target(data["next_obs"], next_state_actions, h_next)  # ALH: h
                 qf2_next_target = qf2_target(data["next_obs"], next_state_actions, h_next)  # ALH: h
                 min_qf_next_target = torch.min(qf1_next_target, qf2_next_target)
@@ -381,16 +326,15 @@ def main(args: Args):
             q_optimizer.zero_grad()
             qf_loss.backward()
             q_optimizer.step()
-            losses.update(qf1_loss=qf1_loss.detach(), qf2_loss=qf2_loss.detach(), qf_loss=qf_loss.detach() / 2.0)
+            losses.update(qf1_loss=qf1_loss.detach(), qf2_loss=qf2_loss.detach())
+            losses["qf_loss"] = qf_loss.detach() / 2.0
 
         if global_step % args.policy_frequency == 0:
-            if model is not None and not args.detach:  # ALH: the critic step changed M in place:
-                # rebuild h' (same multisets) for the actor
-                h = model.localized(s, a, r, b_mini, indices, detach=False, localization=args.localization)  # ALH
+            if model is not None and not args.detach:  # ALH: the critic step changed M: h' again
+                h = model.localized(s, a, r, b_mini, indices, False, args.localization)  # ALH
             pi = actor(s, h)  # ALH: h
             if critic:
-                # the actor step needs no gradient for the critic's weights: skip computing it
-                qf1.requires_grad_(False)
+                qf1.requires_grad_(False)  # the actor step needs no gradient of its weights
                 q = qf1(s, pi, h)  # ALH: h
                 if args.bc:
                     lmbda = args.alpha / q.abs().mean().detach()
@@ -413,58 +357,47 @@ def main(args: Args):
                     torch._foreach_lerp_(targets, online, args.tau)
 
         if (global_step + 1) % args.log_frequency == 0:
-            check_finite({**losses, **hyp_losses}, global_step, run.dir)  # ALH: hyp_losses
             if critic:
-                run.writer.add_scalar("losses/qf1_values", qf1_a_values.mean().item(), global_step)
-            run.log_losses(losses, global_step)
-            run.log_losses(hyp_losses, global_step, "hypothesis")  # ALH
+                losses["qf1_values"] = qf1_a_values.detach().mean()
+            run.log_losses(losses, global_step, hyp_losses)  # ALH: hyp_losses
 
         if run.evaluation_due(global_step):
-            step = global_step + 1
-            run.record_evaluation(step, evaluate(actor, model, env_spec, obs_mean, obs_std, args, device,  # ALH: model
-                                                 args.seed + 100_000 + step), score=score)
+            step, seed = global_step + 1, args.seed + 100_000 + global_step + 1
+            returns = evaluate(actor, model, env_spec, obs_mean, obs_std, args, device, seed)  # ALH
+            run.record_evaluation(step, returns, score=score)
 
         if run.checkpoint_due(global_step):
-            run.save_checkpoint(global_step + 1, {**agent_state(), **hypothesis_checkpoint(model),  # ALH
-                                                  **{key: opt.state_dict() for key, opt in optimizers.items()}},
-                                device, losses={**losses, **hyp_losses})  # ALH: hyp_losses
+            state = {**agent_state(), **hypothesis_checkpoint(model)}  # ALH: model
+            state.update({key: opt.state_dict() for key, opt in optimizers.items()})
+            run.save_checkpoint(global_step + 1, state, device, {**losses, **hyp_losses})  # ALH
 
     run.finish(agent_state())
     return run.eval_rows
 
 
+def load_model(path, device=None, **flags):
+    """A model file, with the networks its flags build: --evaluate-model's and experiments' door.
+    Its evaluation env and state statistics are the file's (the dataset is not opened)."""
+    f = ModelFile(path, Args, "td3_bc_alh", "TD3+BC", device, **flags)
+    dims = f.obs_dim, f.action_space.shape[0], f.h_dim  # ALH: f.h_dim
+    qf1, qf2 = QNetwork(*dims, f.args.hidden_dim), QNetwork(*dims, f.args.hidden_dim)
+    actor = Actor(f.obs_dim, f.action_space, f.h_dim, f.args.hidden_dim)  # ALH: f.h_dim
+    return f.load(actor=actor, **({} if f.args.bc_only else {"qf1": qf1, "qf2": qf2}))
+
+
 def evaluate_model(args: Args):
-    """--evaluate-model: the model file's actor and report mean and std return (and normalised score) over
-    --eval-episodes, with the model's state statistics, in the evaluation env the model file keeps (the dataset is
-    not opened)."""
-    check_model_evaluation(args)
+    """--evaluate-model: the file's actor, built from its own flags, over --eval-episodes, with its
+    state statistics in the evaluation env it keeps: the mean and std return (and score)."""
+    flags = evaluation_flags(args)  # refuses the flags the model file holds
     check_args(args)
-    path = args.evaluate_model
-    ckpt = load_checkpoint(path, "td3_bc_alh", required=("args", "actor", "obs_mean", "obs_std", "dataset_id"))
-    saved = saved_args(Args, ckpt, eval_episodes=args.eval_episodes, adaptation=args.adaptation, seed=args.seed,  # ALH
-                       evaluate_model=path)
-    if not args.adaptation and not uses_hypothesis(saved):  # ALH
-        raise ConfigError(f"{path!r} holds a model without hypotheses, so --no-adaptation cannot apply; drop it.")
     if args.torch_threads:
         torch.set_num_threads(args.torch_threads)
-    device = training_device(args.cuda)
-    obs_mean, obs_std = ckpt["obs_mean"].numpy(), ckpt["obs_std"].numpy()
-    obs_dim = obs_mean.shape[0]
-    env_spec, action_space = model_file_env(path, ckpt, obs_dim)
-    # the actor's action bounds are buffers, so the trained ones come back with its weights
-    actor = build_agent(saved, obs_dim, action_space, device)[0]
-    model = build_model(saved, obs_dim, action_space.shape[0], device)  # ALH
-    load_weights(path, "td3_bc_alh", ckpt, {"actor": actor, "hypothesis_model": model})  # ALH: model
-    returns = evaluate(actor, model, env_spec, obs_mean, obs_std, saved, device, args.seed + 200_000)  # ALH: model
-    line = (f"{path}: {ckpt['dataset_id']}, {len(returns)} episodes, "
-            f"{evaluation_mode(model, saved.adaptation)}: "  # ALH: the hypothesis mode
-            f"mean return {np.mean(returns):.2f} +- {np.std(returns):.2f}")
-    ref = (ckpt.get("ref_min_score"), ckpt.get("ref_max_score"))
-    if None not in ref and ref[0] != ref[1]:
-        score = normalizer(ref)
-        line += f", normalized score {np.mean([score(x) for x in returns]):.2f}"
-    print(line)
-    return returns
+    f = load_model(args.evaluate_model, **flags)
+    if not args.adaptation and f.model is None:  # ALH
+        raise ConfigError(f"{f.path!r} holds a model without hypotheses, so --no-adaptation cannot "
+                          "apply; drop it.")
+    env = f.env_spec, f.obs_mean, f.obs_std
+    return f.report(evaluate(f.actor, f.model, *env, f.args, f.device, args.seed + 200_000))  # ALH
 
 
 if __name__ == "__main__":

@@ -33,6 +33,11 @@ def multinorm_reward(next_state: np.ndarray | float, width: float = 20.0) -> np.
     return reward
 
 
+# The bias scheme (Sec. 2.3): training episodes start in U(200, 260) (gym.make's kwargs), evaluation episodes still
+# from U(0, 600) (reset's options, which override the start range for one episode). The agent scripts' --bias-scheme
+# makes their envs so, sets the warm-up actions to zero and drops the exploration noise.
+BIAS_SCHEME = {"make": {"init_range": (200.0, 260.0)}, "evaluation_reset": {"init_range": (STATE_LOW, STATE_HIGH)}}
+
 VALUE_GRID = np.linspace(STATE_LOW, STATE_HIGH, 601)
 
 

@@ -102,13 +102,13 @@ def adam_steps(optimizer_state) -> set[int]:
 
 def spy_on_localized(script, monkeypatch) -> list:
     """A list that records how an agent script asks the plug-in for h', as (detach, localization) per call."""
-    localized, original = [], script.HypothesisModel.localized
+    localized, original = [], HypothesisModel.localized
 
-    def spy(self, *a, **kw):
-        localized.append((kw["detach"], kw["localization"]))
-        return original(self, *a, **kw)
+    def spy(self, s, a, r, mini_batch_size, indices=None, detach=True, localization=True):
+        localized.append((detach, localization))
+        return original(self, s, a, r, mini_batch_size, indices, detach, localization)
 
-    monkeypatch.setattr(script.HypothesisModel, "localized", spy)
+    monkeypatch.setattr(HypothesisModel, "localized", spy)
     return localized
 
 
@@ -117,22 +117,25 @@ def spy_on_plugin(script, monkeypatch) -> tuple[list, list]:
     first and then one per evaluation, and how it asks the plug-in for h' (spy_on_localized)."""
     made, make_env = [], script.make_env
 
-    def spy_make_env(env_id, seed, idx, capture_video, run_dir, model=None, adaptive=False, env_kwargs=None,
-                     **kwargs):
+    def spy_make_env(env_id, seed, idx, capture_video, run_dir, inputs, model=None, adaptive=False, *rest):
         made.append((model is not None, adaptive))
-        return make_env(env_id, seed, idx, capture_video, run_dir, model, adaptive, env_kwargs, **kwargs)
+        return make_env(env_id, seed, idx, capture_video, run_dir, inputs, model, adaptive, *rest)
 
     monkeypatch.setattr(script, "make_env", spy_make_env)
     return made, spy_on_localized(script, monkeypatch)
 
 
 def field_docstrings(script: Path, class_name: str = "Args") -> dict[str, str]:
-    """Each dataclass field's docstring, read from the script's source as tyro reads it (and from RunArgs's, for the
-    fields a script's Args takes from it)."""
+    """Each dataclass field's docstring, read from the script's source as tyro reads it (and from the plumbing's
+    RunArgs, OnlineRunArgs and HypothesisArgs, for the fields a script's Args takes from them)."""
     tree = ast.parse(script.read_text())
     (cls,) = [n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == class_name]
     bases = {b.id for b in cls.bases if isinstance(b, ast.Name)}
-    docs = field_docstrings(ROOT / "cleanrl_alh" / "plumbing" / "run_args.py", "RunArgs") if "RunArgs" in bases else {}
+    plumbing = ROOT / "cleanrl_alh" / "plumbing"
+    docs = {}
+    for base, module in [("RunArgs", "run_args"), ("HypothesisArgs", "hypotheses"), ("OnlineRunArgs", "run_args")]:
+        if base in bases:
+            docs.update(field_docstrings(plumbing / f"{module}.py", base))
     for node, nxt in zip(cls.body, cls.body[1:], strict=False):
         if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
             docs[node.target.id] = " ".join(nxt.value.value.split())

@@ -17,6 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from cleanrl_alh import td3_alh
+from cleanrl_alh.plumbing.model_files import stacked, unstacked
 from tests.conftest import ROOT
 
 SPEC = importlib.util.spec_from_file_location("authors_equivalence", ROOT / "benchmarks" / "authors_equivalence.py")
@@ -111,12 +112,13 @@ def test_their_critic_reads_s_a_h_and_ours_s_h_a_after_the_mapping_both_give_the
                    f"l{first + 2}.weight": (1, hid), f"l{first + 2}.bias": (1,)}
     theirs = random_state(shapes)
     qf = td3_alh.TwinQNetwork(obs, act, hyp, hid)
-    qf.load_critic_state_dicts(*ae.critic_states_from_authors(theirs, obs, act))
+    q1_state, q2_state = ae.critic_states_from_authors(theirs, obs, act)
+    qf.load_state_dict(stacked({"qf1": q1_state, "qf2": q2_state}, "qf1", "qf2"))
     s, a, h = torch.randn(5, obs), torch.randn(5, act), torch.randn(5, hyp)
     sah = torch.cat([s, a, h], 1)
     with torch.no_grad():
-        torch.testing.assert_close(qf.q1(s, a, h), their_layout_forward(theirs, ["l1", "l2", "l3"], sah))
-        torch.testing.assert_close(qf.q2(s, a, h), their_layout_forward(theirs, ["l4", "l5", "l6"], sah))
+        torch.testing.assert_close(qf.q(0, s, a, h), their_layout_forward(theirs, ["l1", "l2", "l3"], sah))
+        torch.testing.assert_close(qf.q(1, s, a, h), their_layout_forward(theirs, ["l4", "l5", "l6"], sah))
         torch.testing.assert_close(qf(s, a, h)[1], their_layout_forward(theirs, ["l4", "l5", "l6"], sah))
 
 
@@ -195,7 +197,8 @@ def our_start():
     actor = td3_alh.Actor(SIZES.obs_dim, gym.spaces.Box(-1.0, 1.0, (SIZES.action_dim,)), SIZES.hypothesis_dim,
                           SIZES.hidden_dim)
     qf = td3_alh.TwinQNetwork(SIZES.obs_dim, SIZES.action_dim, SIZES.hypothesis_dim, SIZES.hidden_dim)
-    return {"model": ae.our_model(SIZES).state_dict(), "actor": actor.state_dict(), "critics": qf.critic_state_dicts()}
+    critics = tuple(unstacked(qf.state_dict(), "qf1", "qf2").values())
+    return {"model": ae.our_model(SIZES).state_dict(), "actor": actor.state_dict(), "critics": critics}
 
 
 def test_td3_alh_main_under_the_patches_trains_from_the_given_weights_on_the_given_draws(transitions, tmp_path):

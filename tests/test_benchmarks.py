@@ -87,3 +87,19 @@ def test_same_numbers_tells_identical_runs_from_different_ones(tmp_path):
     diffs = same_numbers.differences(tmp_path / "a" / name, tmp_path / "c" / name)
     assert "eval.csv" in diffs and any(d.startswith("model file: actor") for d in diffs)
     assert "flag seed: 3 and 4" in diffs
+
+
+def test_script_density_measures_each_script_beside_its_reference(tmp_path):
+    """benchmarks/script_density.py: characters, lines and lines over 100 characters of each script and of the
+    reference it takes its shape from (here stand-in references, each a tenth of the script's size)."""
+    spec = importlib.util.spec_from_file_location("script_density", ROOT / "benchmarks" / "script_density.py")
+    density = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(density)
+    assert density.measures("ab\n" + "x" * 101 + "\n") == (105, 2, 1)
+    for script, (repo, path) in density.REFERENCES.items():
+        text = (ROOT / "cleanrl_alh" / f"{script}.py").read_text()
+        (tmp_path / repo / path).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / repo / path).write_text(text[: len(text) // 10])
+    rows = density.table({"cleanrl": tmp_path / "cleanrl", "corl": tmp_path / "corl"}).splitlines()[2:]
+    assert [row.split("|")[1].strip() for row in rows] == [f"{s}.py" for s in density.REFERENCES]
+    assert all(9.9 < float(row.split("|")[-2]) < 10.1 for row in rows)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from cleanrl_alh.plumbing.evaluation import value_reader
 from envs import value_curve
 from experiments import compare_reruns
 from experiments.case_study import figures as case_study_figures
@@ -35,7 +36,7 @@ def test_value_curve_averages_both_ways_into_each_state_and_takes_the_min_critic
     grid = np.linspace(0, 600, 7)
     q1 = KnownCritic(lambda s, a, h: s + 2 * a)        # (s'-1) + 2 = s'+1 and (s'+1) - 2 = s'-1: mean s'
     q2 = KnownCritic(lambda s, a, h: s + 2 * a + 5.0)  # always larger: the min picks q1
-    raw, normalised = value_curve(td3.twin_q_min(q1, q2, None, "cpu"), grid)
+    raw, normalised = value_curve(value_reader([q1, q2], None, "cpu"), grid)
     np.testing.assert_allclose(raw, grid, atol=1e-4)
     np.testing.assert_allclose(normalised, grid / 600, atol=1e-6)
 
@@ -43,7 +44,7 @@ def test_value_curve_averages_both_ways_into_each_state_and_takes_the_min_critic
 def test_value_curve_uses_the_given_hypothesis_and_min_max_normalises(td3):
     grid = np.array([0.0, 100.0, 300.0])
     q = KnownCritic(lambda s, a, h: (s + a) ** 2 * h.sum(dim=1, keepdim=True))
-    raw, normalised = value_curve(td3.twin_q_min(q, q, torch.full((4,), 0.5), "cpu"), grid)
+    raw, normalised = value_curve(value_reader([q, q], torch.full((4,), 0.5), "cpu"), grid)
     np.testing.assert_allclose(raw, 2 * grid**2, rtol=1e-5)  # h sums to 2
     np.testing.assert_allclose(normalised, [0.0, 1 / 9, 1.0], atol=1e-6)
 

@@ -38,10 +38,10 @@ def interrupted_run(script, tmp_path, monkeypatch, **overrides):
     args = tiny_args(script, tmp_path, total_timesteps=400, checkpoint_frequency=200, **overrides)
     evaluate = script.evaluate
 
-    def stopping(actor, model, run_args, device, eval_seed, *rest, **kw):
+    def stopping(actor, model, run_args, eval_seed, *rest, **kw):
         if eval_seed == args.seed + 100_000 + 300:
             raise KeyboardInterrupt
-        return evaluate(actor, model, run_args, device, eval_seed, *rest, **kw)
+        return evaluate(actor, model, run_args, eval_seed, *rest, **kw)
 
     writers = []
 
@@ -224,8 +224,8 @@ def test_evaluate_model_refuses_flags_that_would_do_nothing_and_the_old_spelling
     the evaluation reads may be given; the old --evaluate-checkpoint points to the new name."""
     script.main(tiny_args(script, tmp_path, save_model=True))
     model_file = str(next(run_dir_of(tmp_path).glob("*.cleanrl_model")))
-    with pytest.raises(ConfigError, match=r"^--evaluate-model takes the model's flags from its file, so --batch-size, "
-                                          r"--no-detach cannot apply; drop them\.$"):
+    with pytest.raises(ConfigError, match=r"^--evaluate-model takes the model's flags from its file, so --no-detach, "
+                                          r"--batch-size cannot apply; drop them\.$"):
         script.evaluate_model(script.Args(evaluate_model=model_file, batch_size=3, detach=False, cuda=False))
     returns = script.evaluate_model(script.Args(evaluate_model=model_file, eval_episodes=1, seed=5, cuda=False,
                                                 torch_threads=1, progress=False, adaptation=False))

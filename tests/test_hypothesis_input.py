@@ -10,7 +10,7 @@ import torch
 import envs  # noqa: F401  (registers MultiNormEnv-v0)
 from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
 from cleanrl_alh.plumbing.errors import ConfigError
-from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling, HypothesisInput, hypothesis_input
+from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling, HypothesisInput, Inputs, hypothesis_input
 from tests.conftest import UNAVOIDABLE_CHECK_ENV_WARNINGS, check_env_strict, run_dir_of
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -62,7 +62,7 @@ def recorded_states(script, monkeypatch):
     """The smallest and largest s that reach the actor, M on replay batches (weak-model updates, localization) and
     M on the wrapper's single tuples, during a run."""
     seen = {k: [np.inf, -np.inf] for k in ("actor", "m_batch", "m_rollout")}
-    actor_forward, encode = script.Actor.forward, script.HypothesisModel._encode
+    actor_forward, encode = script.Actor.forward, HypothesisModel._encode
 
     def note(key, s):
         seen[key] = [min(seen[key][0], float(s.min())), max(seen[key][1], float(s.max()))]
@@ -76,7 +76,7 @@ def recorded_states(script, monkeypatch):
         return encode(self, x)
 
     monkeypatch.setattr(script.Actor, "forward", actor_spy)
-    monkeypatch.setattr(script.HypothesisModel, "_encode", encode_spy)
+    monkeypatch.setattr(HypothesisModel, "_encode", encode_spy)
     return seen
 
 
@@ -130,14 +130,13 @@ def test_a_model_file_is_evaluated_with_the_states_its_m_read(script, tmp_path):
     env = gym.make("MultiNormEnv-v0")
     actor = script.Actor(1, env.action_space, 64, TINY["hidden_dim"])
     actor.load_state_dict(saved["actor"])
-    model = script.HypothesisModel(1, 1, hidden_dim=16)
+    model = HypothesisModel(1, 1, hidden_dim=16)
     model.load_state_dict(saved["hypothesis_model"])
     run_args = script.Args(**{**saved["args"], "eval_episodes": 3})
     scaling = BoundedObsScaling(env.observation_space)
-    cpu = torch.device("cpu")
-    direct = script.evaluate(actor, model, run_args, cpu, 1 + 200_000, scaling=scaling,
-                             hypothesis_input=hypothesis_input(env.observation_space, True, "raw"))[0]
-    m_scaled = script.evaluate(actor, model, run_args, cpu, 1 + 200_000, scaling=scaling)[0]
+    m_raw = hypothesis_input(env.observation_space, True, "raw")
+    direct = script.evaluate(actor, model, run_args, 1 + 200_000, Inputs({}, None, scaling, m_raw))[0]
+    m_scaled = script.evaluate(actor, model, run_args, 1 + 200_000, Inputs({}, None, scaling, None))[0]
     assert returns == direct and returns != m_scaled
 
 

@@ -16,11 +16,12 @@ SCRIPTS = ["td3_alh", "ddpg_alh", "sac_alh", "td3_bc_alh"]
 # The names that exist for hypotheses: the scripts' variables and helpers of ALH ...
 ALH_NAMES = {"h", "h_next", "h_dim", "hs", "h_obs", "model", "hyp_input", "hyp_losses", "b_mini", "s_m", "indices",
              "last_h", "HypothesisModel", "HypothesisObservationWrapper", "hypothesis_input", "hypothesis_checkpoint",
-             "load_hypothesis_checkpoint", "build_model", "uses_hypothesis", "evaluation_mode", "reset_hypothesis"}
+             "load_hypothesis_checkpoint", "uses_hypothesis", "reset_hypothesis", "reset_h", "acting_h",
+             "hypothesis_source", "constant_h", "folded", "stand_in_hypothesis", "fold_constant_h", "bias_step_groups"}
 # ... and the ALH flags, read as args.<flag> (or saved.<flag>: a model file's)
 ALH_FLAGS = {"hypothesis", "adaptive", "detach", "localization", "adaptation", "authors_rollout", "hypothesis_dim",
              "hypothesis_hidden_dim", "hypothesis_learning_rate", "h0_learning_rate", "delta_mem", "mini_batch_size",
-             "sigma", "hypothesis_noise_scale", "hypothesis_distance", "hypothesis_input_scale"}
+             "sigma", "hypothesis_noise_scale", "hypothesis_distance", "hypothesis_input_scale", "stand_in_hypothesis"}
 
 
 def unmarked_alh_statements(source: str) -> list[int]:
@@ -89,3 +90,58 @@ def test_plumbing_is_handed_no_function_of_a_script(script):
             arguments = [*node.args, *(k.value for k in node.keywords)]
             handed += [f"{node.func.id}({a.id})" for a in arguments if isinstance(a, ast.Name) and a.id in own]
     assert handed == []
+
+
+# What an experiment may take from an agent script: its flags (Args) and the door to its model files (load_model);
+# everything else of a script is its own, which a researcher may change without breaking a study.
+PUBLIC_DOORS = {"Args", "load_model"}
+EXPERIMENTS = sorted(p for p in (ROOT / "experiments").rglob("*.py") if "results" not in p.relative_to(ROOT).parts)
+
+
+def script_internals(source: str) -> list[str]:
+    """Every use of an agent script's module in ``source`` that is not one of its PUBLIC_DOORS: a name imported from
+    it, or anything but ``.Args`` / ``.load_model`` done with the module (imported, or from importlib)."""
+    tree = ast.parse(source)
+    modules, found = set(), []
+
+    def is_script(name: str) -> bool:
+        return name.startswith("cleanrl_alh.") and name.split(".")[1] in SCRIPTS
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module == "cleanrl_alh":
+            modules |= {alias.asname or alias.name for alias in node.names if alias.name in SCRIPTS}
+        elif isinstance(node, ast.ImportFrom) and node.module and is_script(node.module):
+            found += [f"{node.module}.{alias.name}" for alias in node.names if alias.name not in PUBLIC_DOORS]
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                if is_script(alias.name):
+                    modules.add(alias.asname or alias.name.split(".")[0])
+        elif isinstance(node, ast.Assign) and isinstance(node.value, ast.Call) and "import_module" in ast.unparse(
+                node.value.func) and "cleanrl_alh" in ast.unparse(node.value.args[0]):
+            modules |= {t.id for t in node.targets if isinstance(t, ast.Name)}
+    used = {id(node.value) for node in ast.walk(tree) if isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name) and node.value.id in modules and node.attr in PUBLIC_DOORS}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Name) and node.id in modules and id(node) not in used \
+                and isinstance(node.ctx, ast.Load):
+            found.append(f"line {node.lineno}: {ast.get_source_segment(source, node)} used beyond its public doors")
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Call) and "import_module" in ast.unparse(
+                node.value.func) and node.attr not in PUBLIC_DOORS:
+            found.append(f"line {node.lineno}: import_module(...).{node.attr}")
+    return found
+
+
+@pytest.mark.parametrize("path", EXPERIMENTS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_experiment_uses_an_agent_script_beyond_its_public_doors(path):
+    assert script_internals(path.read_text()) == []
+
+
+def test_the_public_door_rule_finds_a_script_s_internals():
+    assert script_internals("from cleanrl_alh import td3_alh\nx = td3_alh.Args.batch_size\n") == []
+    assert script_internals("from cleanrl_alh import td3_alh\ntd3_alh.make_env('a')\n") != []
+    assert script_internals("from cleanrl_alh.td3_alh import Actor\n") == ["cleanrl_alh.td3_alh.Actor"]
+    assert script_internals("import importlib\ns = importlib.import_module(f'cleanrl_alh.{x}')\n"
+                            "s.load_model(p)\n") == []
+    assert script_internals("import importlib\ns = importlib.import_module(f'cleanrl_alh.{x}')\n"
+                            "getattr(s, 'QNetwork')\n") != []
+    assert script_internals("import importlib\nimportlib.import_module('cleanrl_alh.sac_alh').twin_q_min\n") != []

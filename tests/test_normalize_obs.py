@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import envs  # noqa: F401  (registers MultiNormEnv-v0)
-from cleanrl_alh.plumbing.obs_maps import ObsNormalization, hypothesis_input, obs_map
+from cleanrl_alh.plumbing.obs_maps import Inputs, ObsNormalization, hypothesis_input, obs_map
 from tests.conftest import UNAVOIDABLE_CHECK_ENV_WARNINGS, check_env_strict, read_eval_csv, run_dir_of
 
 TINY = dict(env_id="Hopper-v4", total_timesteps=300, learning_starts=150, batch_size=32, buffer_size=1000,
@@ -85,9 +85,9 @@ def test_a_model_file_evaluates_with_the_runs_statistics(script, tmp_path):
     norm = obs_map(space, args.scale_bounded_obs, True)
     norm.fit(np.array([record["mean"]]))  # fitted, then set to the recorded statistics
     norm.centre[:], norm.half_range[:] = record["mean"], record["std"]
-    by_hand = script.evaluate(actor, model, args, "cpu", args.seed + 200_000, scaling=norm,
-                              hypothesis_input=hypothesis_input(space, args.scale_bounded_obs, "same", norm))[0]
-    raw = script.evaluate(actor, model, args, "cpu", args.seed + 200_000)[0]
+    m_input = hypothesis_input(space, args.scale_bounded_obs, "same", norm)
+    by_hand = script.evaluate(actor, model, args, args.seed + 200_000, Inputs({}, None, norm, m_input))[0]
+    raw = script.evaluate(actor, model, args, args.seed + 200_000, Inputs({}, None, None, None))[0]
     assert from_file == by_hand and from_file != raw
 
 
@@ -96,10 +96,7 @@ def built(script, args, saved):
 
     env = gym.make("Hopper-v4")
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    if hasattr(script, "build_agent"):
-        actor = script.build_agent(args, obs_dim, env.action_space, "cpu")[0]
-    else:
-        actor = script.Actor(obs_dim, env.action_space, args.hypothesis_dim, args.hidden_dim)
+    actor = script.Actor(obs_dim, env.action_space, args.hypothesis_dim, args.hidden_dim)
     actor.load_state_dict(saved["actor"])
     model = HypothesisModel(obs_dim, act_dim, hypothesis_dim=args.hypothesis_dim, hidden_dim=args.hypothesis_hidden_dim)
     model.load_state_dict(saved["hypothesis_model"])
@@ -114,8 +111,8 @@ def test_the_adaptive_h_adapts_on_the_states_m_reads(td3, choice):
     norm = obs_map(space, False, True)
     norm.fit(np.random.default_rng(0).normal(3.0, 2.0, (50, space.shape[0])))
     model = HypothesisModel(space.shape[0], 3, hidden_dim=16)
-    env = td3.make_env("Hopper-v4", 0, 0, False, "", model, adaptive=True, scaling=norm,
-                       hypothesis_input=hypothesis_input(space, False, choice, norm))()
+    inputs = Inputs({}, None, norm, hypothesis_input(space, False, choice, norm))
+    env = td3.make_env("Hopper-v4", 0, 0, False, "", inputs, model, adaptive=True)()
     obs, _ = env.reset(seed=0)
     s, _ = env.split(obs)
     action = np.full(3, 0.5, np.float32)

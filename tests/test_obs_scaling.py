@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling, obs_scaling
+from alh_wrappers import HypothesisModel
+from cleanrl_alh.plumbing.evaluation import value_reader
+from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling, Inputs, obs_scaling
 from envs import VALUE_GRID, value_curve
 from tests.conftest import UNAVOIDABLE_CHECK_ENV_WARNINGS, check_env_strict, run_dir_of
 
@@ -67,7 +69,7 @@ def recorded_inputs(script, monkeypatch):
     """The largest |s| that reaches the actor and the hypothesis model's encoder M during a run."""
     seen = {"actor": 0.0, "encoder": 0.0}
     # _encode: where every path into M meets (weak-model update, localization, the wrapper's single tuples)
-    actor_forward, encode = script.Actor.forward, script.HypothesisModel._encode
+    actor_forward, encode = script.Actor.forward, HypothesisModel._encode
 
     def actor_spy(self, x, h=None):
         seen["actor"] = max(seen["actor"], float(x[..., :1].abs().max()))
@@ -78,7 +80,7 @@ def recorded_inputs(script, monkeypatch):
         return encode(self, x)
 
     monkeypatch.setattr(script.Actor, "forward", actor_spy)
-    monkeypatch.setattr(script.HypothesisModel, "_encode", encode_spy)
+    monkeypatch.setattr(HypothesisModel, "_encode", encode_spy)
     return seen
 
 
@@ -121,15 +123,13 @@ def critics_of(script, ckpt):
     """A function of the --scale-bounded-obs map: the value-curve reader of the checkpoint's critics."""
     h_dim, width = 64, TINY["hidden_dim"]
     h = ckpt["last_eval_h"]
-    if hasattr(script, "twin_q_min"):
-        cls = script.QNetwork if hasattr(script, "QNetwork") else script.SoftQNetwork
-        qf1, qf2 = cls(1, 1, h_dim, width), cls(1, 1, h_dim, width)
-        qf1.load_state_dict(ckpt["qf1"])
-        qf2.load_state_dict(ckpt["qf2"])
-        return lambda scaling: script.twin_q_min(qf1, qf2, h, "cpu", scaling)
-    qf = script.QNetwork(1, 1, h_dim, width)
-    qf.load_state_dict(ckpt["qf1"])
-    return lambda scaling: script.critic_values(qf, h, "cpu", scaling)
+    cls = script.QNetwork if hasattr(script, "QNetwork") else script.SoftQNetwork
+    critics = []
+    for key in ("qf1", "qf2"):
+        if key in ckpt:
+            critics.append(cls(1, 1, h_dim, width))
+            critics[-1].load_state_dict(ckpt[key])
+    return lambda scaling: value_reader(critics, h, "cpu", scaling)
 
 
 def test_a_scaled_run_resumes_identically(script, tmp_path):
@@ -149,10 +149,10 @@ def test_evaluate_model_feeds_the_model_scaled_states_as_the_run_did(script, tmp
     env = gym.make("MultiNormEnv-v0")
     actor = script.Actor(1, env.action_space, 64, TINY["hidden_dim"])
     actor.load_state_dict(saved["actor"])
-    model = script.HypothesisModel(1, 1, hidden_dim=16)
+    model = HypothesisModel(1, 1, hidden_dim=16)
     model.load_state_dict(saved["hypothesis_model"])
     saved_args = script.Args(**{**saved["args"], "eval_episodes": 3})
     scaling = BoundedObsScaling(env.observation_space)
-    direct = script.evaluate(actor, model, saved_args, torch.device("cpu"), 1 + 200_000, scaling=scaling)[0]
-    raw = script.evaluate(actor, model, saved_args, torch.device("cpu"), 1 + 200_000)[0]
+    direct = script.evaluate(actor, model, saved_args, 1 + 200_000, Inputs({}, None, scaling, None))[0]
+    raw = script.evaluate(actor, model, saved_args, 1 + 200_000, Inputs({}, None, None, None))[0]
     assert returns == direct and returns != raw

@@ -16,8 +16,9 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
+from alh_wrappers import HypothesisModel
 from cleanrl_alh.plumbing.errors import ConfigError
-from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling
+from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling, Inputs
 from tests.conftest import ROOT, episode_states, run_dir_of, scalars
 
 TINY = dict(env_id="MultiNormEnv-v0", total_timesteps=300, learning_starts=100, batch_size=32, buffer_size=1000,
@@ -154,7 +155,7 @@ def trained_parts(script, tmp_path):
     env = gym.make("MultiNormEnv-v0")
     actor = script.Actor(1, env.action_space, 64)
     actor.load_state_dict(saved["actor"])
-    model = script.HypothesisModel(1, 1, hidden_dim=16)
+    model = HypothesisModel(1, 1, hidden_dim=16)
     model.load_state_dict(saved["hypothesis_model"])
     return actor, model
 
@@ -163,7 +164,8 @@ def trained_parts(script, tmp_path):
 def test_evaluation_resets_h_per_episode_or_once_per_evaluation(script, tmp_path, authors_rollout):
     actor, model = trained_parts(script, tmp_path)
     args = tiny_args(script, tmp_path, eval_episodes=3, authors_rollout=authors_rollout)
-    returns, _, last_h = script.evaluate(actor, model, args, torch.device("cpu"), 1234)
+    raw = Inputs({}, None, None, None)  # the env's own states, as hand_built_evaluation's
+    returns, _, last_h = script.evaluate(actor, model, args, 1234, raw)
     expected, expected_h = hand_built_evaluation(script, actor, model, args, 1234, carry_over=authors_rollout)
     np.testing.assert_allclose(returns, expected, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(last_h, expected_h, rtol=1e-6, atol=1e-6)

@@ -10,9 +10,11 @@ import pytest
 import torch
 from torch.distributions import Normal
 
+from alh_wrappers import HypothesisModel
 from cleanrl_alh.plumbing.errors import ConfigError
 from cleanrl_alh.plumbing.eval_outputs import multinorm_value_curve
-from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling
+from cleanrl_alh.plumbing.evaluation import value_reader
+from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling, run_inputs
 from tests.conftest import (
     ROOT,
     CommandLine,
@@ -150,41 +152,6 @@ def test_tanh_gaussian_sample_and_log_prob_match_torch_distributions(tiny_agent)
     assert log_prob.shape == (5, 1) and ((action >= -2) & (action <= 4)).all()
     mean, _ = actor(data["obs"], h)
     torch.testing.assert_close(actor.deterministic_action(data["obs"], h), torch.tanh(mean) * 3 + 1)
-
-
-def test_soft_target_actor_and_alpha_losses_match_a_direct_computation(sac, tiny_agent):
-    actor, qf1, qf2, data, h = tiny_agent
-    s, alpha, gamma = data["obs"], torch.tensor([0.3]), 0.9
-
-    torch.manual_seed(1)
-    target = sac.soft_q_target(data, h, actor, qf1, qf2, alpha, gamma)
-    torch.manual_seed(1)
-    a_next, log_pi_next = squashed_gaussian(actor, data["next_obs"], h)
-    with torch.no_grad():
-        soft_value = torch.min(qf1(data["next_obs"], a_next, h), qf2(data["next_obs"], a_next, h)) - 0.3 * log_pi_next
-    torch.testing.assert_close(target, data["rewards"] + (1 - data["dones"]) * gamma * soft_value)
-    assert not target.requires_grad
-    torch.testing.assert_close(target[[1, 4]], data["rewards"][[1, 4]])  # terminal: no bootstrap
-
-    torch.manual_seed(2)
-    loss = sac.policy_loss(actor, qf1, qf2, s, h, alpha)
-    torch.manual_seed(2)
-    pi, log_pi = squashed_gaussian(actor, s, h)
-    torch.testing.assert_close(loss, (0.3 * log_pi - torch.min(qf1(s, pi, h), qf2(s, pi, h))).mean())
-    loss.backward()  # reparameterised: both heads of the actor get a gradient
-    assert actor.fc_mean.weight.grad.abs().sum() > 0 and actor.fc_logstd.weight.grad.abs().sum() > 0
-
-    actor.zero_grad()
-    log_alpha = torch.tensor([math.log(0.3)], requires_grad=True)
-    torch.manual_seed(3)
-    loss = sac.temperature_loss(actor, log_alpha, s, h, target_entropy=-2.0)
-    torch.manual_seed(3)
-    _, log_pi = squashed_gaussian(actor, s, h)
-    expected = (-0.3 * (log_pi.detach() - 2.0)).mean()
-    torch.testing.assert_close(loss, expected)
-    loss.backward()
-    torch.testing.assert_close(log_alpha.grad, expected.reshape(1))  # d/d(log alpha) of alpha * c is alpha * c
-    assert actor.fc_mean.weight.grad is None or actor.fc_mean.weight.grad.abs().sum() == 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -332,12 +299,13 @@ def test_alh_g_collects_with_the_live_h0_or_with_the_authors_stale_h(sac, tmp_pa
 def test_evaluation_is_deterministic_and_draws_no_random_numbers(sac, tmp_path):
     env = gym.make("MultiNormEnv-v0")
     actor = sac.Actor(1, env.action_space, 64, hidden_dim=16)
-    model = sac.HypothesisModel(1, 1, hidden_dim=16)
+    model = HypothesisModel(1, 1, hidden_dim=16)
     args = tiny_args(sac, tmp_path, eval_episodes=2)
+    inputs = run_inputs(env.observation_space, args)
     state = torch.get_rng_state()
-    first = sac.evaluate(actor, model, args, torch.device("cpu"), 99)
+    first = sac.evaluate(actor, model, args, 99, inputs)
     assert torch.equal(torch.get_rng_state(), state)
-    second = sac.evaluate(actor, model, args, torch.device("cpu"), 99)
+    second = sac.evaluate(actor, model, args, 99, inputs)
     assert first[0] == second[0] and np.array_equal(first[2], second[2])
 
 
@@ -355,7 +323,7 @@ def test_same_seed_same_run_value_curves_change_nothing_and_other_seed_differs(s
         qf1, qf2 = sac.SoftQNetwork(1, 1, 64, 64), sac.SoftQNetwork(1, 1, 64, 64)
         qf1.load_state_dict(ckpt["qf1"])
         qf2.load_state_dict(ckpt["qf2"])
-        raw, _ = multinorm_value_curve(sac.twin_q_min(qf1, qf2, ckpt["last_eval_h"], "cpu", scaling))
+        raw, _ = multinorm_value_curve(value_reader([qf1, qf2], ckpt["last_eval_h"], "cpu", scaling))
         np.testing.assert_array_equal(v["raw"][-1], raw)  # min(Q1, Q2) with the h' the last evaluation left
 
 

@@ -12,6 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from alh_wrappers import normalize
+from cleanrl_alh.plumbing.model_files import stacked, unstacked
 from tests.conftest import batch, make_model
 
 TOL = dict(atol=1e-5, rtol=1e-5)
@@ -28,7 +29,8 @@ def test_twin_critics_equal_two_separate_qnetworks_forward_and_gradients(td3, h_
     twin = td3.TwinQNetwork(5, 2, h_dim, 32)
     torch.manual_seed(0)  # the twin's initialisation draws as two QNetworks built one after the other
     qf1, qf2 = td3.QNetwork(5, 2, h_dim, 32), td3.QNetwork(5, 2, h_dim, 32)
-    for got, want in zip(twin.critic_state_dicts(), (qf1.state_dict(), qf2.state_dict()), strict=True):
+    for got, want in zip(unstacked(twin.state_dict(), "qf1", "qf2").values(), (qf1.state_dict(), qf2.state_dict()),
+                         strict=True):
         assert got.keys() == want.keys() and all(torch.equal(got[k], want[k]) for k in got)
 
     g = torch.Generator().manual_seed(1)
@@ -36,20 +38,20 @@ def test_twin_critics_equal_two_separate_qnetworks_forward_and_gradients(td3, h_
     h = torch.randn(64, h_dim, generator=g) if h_dim else None
     values = twin(s, a, h)
     torch.testing.assert_close(values, torch.stack([qf1(s, a, h), qf2(s, a, h)]), **TOL)
-    torch.testing.assert_close(twin.q1(s, a, h), qf1(s, a, h), **TOL)
-    torch.testing.assert_close(twin.q2(s, a, h), qf2(s, a, h), **TOL)
+    torch.testing.assert_close(twin.q(0, s, a, h), qf1(s, a, h), **TOL)
+    torch.testing.assert_close(twin.q(1, s, a, h), qf2(s, a, h), **TOL)
 
     # the script's critic loss, qf1_loss + qf2_loss written as one mean, against the two losses of CleanRL's TD3
     (2 * F.mse_loss(values, y.expand_as(values))).backward()
     (F.mse_loss(qf1(s, a, h), y) + F.mse_loss(qf2(s, a, h), y)).backward()
     for name, param in twin.named_parameters():
-        layer, kind = name.split("_")
+        layer, kind = name.split(".")
         for i, q in enumerate((qf1, qf2)):
             torch.testing.assert_close(param.grad[i], getattr(getattr(q, layer), kind).grad, **TOL)
 
     # the actor loss reads Q1 alone: its gradient w.r.t. the action is Q1's
     a_req = a.clone().requires_grad_()
-    (grad_twin,) = torch.autograd.grad(twin.q1(s, a_req, h).mean(), a_req)
+    (grad_twin,) = torch.autograd.grad(twin.q(0, s, a_req, h).mean(), a_req)
     (grad_q1,) = torch.autograd.grad(qf1(s, a_req, h).mean(), a_req)
     torch.testing.assert_close(grad_twin, grad_q1, **TOL)
 
@@ -58,8 +60,8 @@ def test_twin_critics_load_qnetwork_state_dicts_and_keep_them_separate(td3):
     torch.manual_seed(0)
     qf1, qf2 = td3.QNetwork(3, 1, 4, 16), td3.QNetwork(3, 1, 4, 16)
     twin = td3.TwinQNetwork(3, 1, 4, 16)
-    twin.load_critic_state_dicts(qf1.state_dict(), qf2.state_dict())
-    saved1, saved2 = twin.critic_state_dicts()
+    twin.load_state_dict(stacked({"qf1": qf1.state_dict(), "qf2": qf2.state_dict()}, "qf1", "qf2"))
+    saved1, saved2 = unstacked(twin.state_dict(), "qf1", "qf2").values()
     for saved, q in ((saved1, qf1), (saved2, qf2)):
         fresh = td3.QNetwork(3, 1, 4, 16)
         fresh.load_state_dict(saved)  # the model file's layout: what experiments/case_study/run.py loads
@@ -67,7 +69,7 @@ def test_twin_critics_load_qnetwork_state_dicts_and_keep_them_separate(td3):
                                                      strict=True))
         assert all(t.is_contiguous() for t in saved.values())
     with torch.no_grad():
-        twin.fc2_weight.add_(1.0)
+        twin.fc2.weight.add_(1.0)
     assert torch.equal(saved1["fc2.weight"], qf1.fc2.weight)  # copies, not views of the live weights
 
 

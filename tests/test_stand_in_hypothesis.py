@@ -1,5 +1,8 @@
 """td3_alh.py --stand-in-hypothesis: plain TD3 given ALH's input width, its d_H extra inputs fed h = 0 or one fixed
-random unit vector (the case study's width controls, docs/case_study.md)."""
+random unit vector by a hypothesis source of its own (alh_wrappers.stand_in.StandInHypothesis), or plain networks
+started as the constant h's (the case study's width controls, docs/case_study.md)."""
+
+import copy
 
 import gymnasium as gym
 import numpy as np
@@ -7,72 +10,85 @@ import pytest
 import torch
 
 import envs  # noqa: F401  (registers MultiNormEnv-v0)
+from alh_wrappers.stand_in import StandInHypothesis, fold_constant_h, stand_in_hypothesis
 from cleanrl_alh.plumbing.errors import ConfigError
+from cleanrl_alh.plumbing.hypotheses import hypothesis_source
+from cleanrl_alh.plumbing.model_files import current_layout
 from tests.conftest import read_eval_csv, run_dir_of
 from tests.test_td3_alh import cli, tiny_args
 
 
-def built(td3, tmp_path, **flags):
-    torch.manual_seed(0)
+def source(td3, tmp_path, **flags):
+    """The hypothesis source td3_alh.main builds for these flags (plain TD3 with a stand-in h)."""
     args = tiny_args(td3, tmp_path, hypothesis=False, **flags)
-    return td3.build_agent(args, 1, gym.make("MultiNormEnv-v0").action_space, "cpu")
+    return hypothesis_source(args, 1, 1, "cpu")
 
 
-def test_stand_ins_widen_the_first_layers_with_the_same_initial_weights(td3, tmp_path):
-    plain_actor, plain_qf = built(td3, tmp_path)
-    zero_actor, zero_qf = built(td3, tmp_path, stand_in_hypothesis="zero")
-    const_actor, const_qf = built(td3, tmp_path, stand_in_hypothesis="constant")
-    assert plain_actor.fc1.weight.shape == (256, 1) and zero_actor.fc1.weight.shape == (256, 65)
-    assert plain_qf.fc1_weight.shape == (2, 256, 2) and zero_qf.fc1_weight.shape == (2, 256, 66)
-    # the constant is drawn from a generator of its own: both controls start from the same weights
-    for a, b in [(zero_actor, const_actor), (zero_qf, const_qf)]:
-        for (name, x), y in zip(a.named_parameters(), b.parameters(), strict=True):
-            assert torch.equal(x, y), name
-    assert torch.count_nonzero(zero_actor.stand_in) == 0
-    assert torch.linalg.vector_norm(const_actor.stand_in).item() == pytest.approx(1.0, abs=1e-6)
-    assert torch.equal(const_actor.stand_in, const_qf.stand_in)
-    other_seed = td3.build_agent(tiny_args(td3, tmp_path, hypothesis=False, stand_in_hypothesis="constant", seed=2),
-                                 1, gym.make("MultiNormEnv-v0").action_space, "cpu")[0]
-    assert not torch.equal(other_seed.stand_in, const_actor.stand_in)
+def networks(td3, h_dim, seed=0):
+    torch.manual_seed(seed)
+    return td3.Actor(1, gym.make("MultiNormEnv-v0").action_space, h_dim), td3.TwinQNetwork(1, 1, h_dim)
+
+
+def test_a_stand_in_is_a_hypothesis_source_of_its_own_and_the_networks_hold_none(td3, tmp_path):
+    assert source(td3, tmp_path) is None
+    zero = source(td3, tmp_path, stand_in_hypothesis="zero")
+    constant = source(td3, tmp_path, stand_in_hypothesis="constant")
+    assert isinstance(zero, StandInHypothesis) and torch.count_nonzero(zero.h0) == 0 and zero.h0.shape == (64,)
+    assert torch.linalg.vector_norm(constant.h0).item() == pytest.approx(1.0, abs=1e-6)
+    assert not torch.equal(source(td3, tmp_path, stand_in_hypothesis="constant", seed=2).h0, constant.h0)
+    for kind in ("start-only", "bias-step"):  # plain agents once started: no source
+        assert source(td3, tmp_path, stand_in_hypothesis=kind) is None
+    # the source has the hypothesis model's interface and returns its fixed h everywhere
+    s, a, r = torch.rand(5, 1), torch.rand(5, 1), torch.rand(5, 1)
+    assert constant.weak_model_update(s, a, r) == {} and constant.localization_indices(5, 2) is None
+    assert torch.equal(constant.localized(s, a, r, 2), constant.h0.expand(5, -1))
+    assert torch.equal(constant.incremental(constant.h0, torch.rand(3)), constant.h0)
+    # the reference networks take [s, h] and nothing else
+    actor, qf = networks(td3, 64)
+    assert not [name for name, _ in [*actor.named_buffers(), *qf.named_buffers()] if "stand_in" in name]
 
 
 def test_h_zero_computes_plain_functions_of_s_and_a(td3, tmp_path):
-    actor, qf = built(td3, tmp_path, stand_in_hypothesis="zero")
+    actor, qf = networks(td3, 64)
+    h = source(td3, tmp_path, stand_in_hypothesis="zero").h0.expand(5, -1)
     s, a = torch.rand(5, 1) * 600, torch.rand(5, 1) * 12 - 6
     # the same network without the extra columns, which a zero h multiplies away
-    plain_actor, plain_qf = built(td3, tmp_path)
+    plain_actor, plain_qf = networks(td3, 0)
     with torch.no_grad():
-        plain_actor.load_state_dict({**actor.state_dict(), "fc1.weight": actor.fc1.weight[:, :1]}, strict=False)
-        plain_qf.fc1_weight.copy_(qf.fc1_weight[:, :, [0, 65]])
-        for name in ("fc1_bias", "fc2_weight", "fc2_bias", "fc3_weight", "fc3_bias"):
-            getattr(plain_qf, name).copy_(getattr(qf, name))
-        torch.testing.assert_close(actor(s), plain_actor(s))
-        torch.testing.assert_close(qf(s, a), plain_qf(s, a))
-        torch.testing.assert_close(qf.q2(s, a), plain_qf.q2(s, a))
+        plain_actor.load_state_dict({**actor.state_dict(), "fc1.weight": actor.fc1.weight[:, :1]})
+        plain_qf.load_state_dict({**qf.state_dict(), "fc1.weight": qf.fc1.weight[:, :, [0, 65]]})
+        torch.testing.assert_close(actor(s, h), plain_actor(s))
+        torch.testing.assert_close(qf(s, a, h), plain_qf(s, a))
+        torch.testing.assert_close(qf.q(1, s, a, h), plain_qf.q(1, s, a))
 
 
 def test_constant_h_run_saves_its_constant_and_evaluates_from_the_model_file(td3, tmp_path):
     args = tiny_args(td3, tmp_path, hypothesis=False, stand_in_hypothesis="constant", save_value_curves=True)
     rows = td3.main(args)
-    saved = torch.load(run_dir_of(tmp_path) / "td3_alh.cleanrl_model", weights_only=True)
-    h = saved["actor"]["stand_in"]
-    assert h.shape == (1, 64) and torch.equal(saved["qf1"]["stand_in"], h)
-    assert torch.equal(saved["target_actor"]["stand_in"], h)
     model_file = run_dir_of(tmp_path) / "td3_alh.cleanrl_model"
+    saved = torch.load(model_file, weights_only=True)
+    h = saved["hypothesis_model"]["h0"]  # the source's state, as a hypothesis model's
+    assert h.shape == (64,) and torch.equal(h, stand_in_hypothesis("constant", 64, args.seed).reshape(-1))
+    assert torch.equal(saved["last_eval_h"], h)  # what the value curves and the evaluations read
+    assert not [net for net in saved.values() if isinstance(net, dict) and "stand_in" in net]
     returns = td3.evaluate_model(td3.Args(evaluate_model=str(model_file), eval_episodes=2, cuda=False,
                                           seed=args.seed + 7))
     assert len(returns) == 2 and np.isfinite(returns).all() and len(rows) == 3
     # the evaluation reads the constant from the file: another unit h in its place gives other returns
-    other = torch.nn.functional.normalize(torch.randn(1, 64, generator=torch.Generator().manual_seed(5)), dim=1)
-    for net in ("actor", "qf1", "qf2", "target_actor", "qf1_target", "qf2_target"):
-        if "stand_in" in saved[net]:
-            saved[net]["stand_in"] = other
-    torch.save(saved, tmp_path / "other.cleanrl_model")
-    again = td3.evaluate_model(td3.Args(evaluate_model=str(model_file), eval_episodes=2, cuda=False,
-                                        seed=args.seed + 7))
+    other = torch.nn.functional.normalize(torch.randn(64, generator=torch.Generator().manual_seed(5)), dim=0)
+    torch.save({**saved, "hypothesis_model": {"h0": other}}, tmp_path / "other.cleanrl_model")
     changed = td3.evaluate_model(td3.Args(evaluate_model=str(tmp_path / "other.cleanrl_model"), eval_episodes=2,
                                           cuda=False, seed=args.seed + 7))
-    assert np.array_equal(again, returns) and not np.array_equal(changed, returns)
+    assert not np.array_equal(changed, returns)
+    # a file of the layout before the stand-in left the networks (h inside each, no last h') reads the same
+    old = {key: value for key, value in saved.items() if key != "hypothesis_model"}
+    old.update({key: {**saved[key], "stand_in": h.reshape(1, -1)} for key in
+                ("actor", "qf1", "qf2", "target_actor", "qf1_target", "qf2_target")}, last_eval_h=None)
+    torch.save(old, tmp_path / "old.cleanrl_model")
+    again = td3.evaluate_model(td3.Args(evaluate_model=str(tmp_path / "old.cleanrl_model"), eval_episodes=2,
+                                        cuda=False, seed=args.seed + 7))
+    assert np.array_equal(again, returns)
+    assert current_layout(old).keys() == saved.keys() and torch.equal(current_layout(old)["last_eval_h"], h)
 
 
 @pytest.mark.parametrize("kind", ["constant", "bias-step"])
@@ -107,24 +123,24 @@ def test_the_plug_in_s_stand_ins_are_none_zero_or_one_seeded_unit_vector_that_le
     assert not torch.equal(h, stand_in_hypothesis("constant", 8, seed=4))
 
 
-@pytest.mark.parametrize("kind", ["start-only", "bias-step"])
-def test_the_folded_controls_start_as_the_constant_h_agent_of_the_seed_at_plain_width(td3, tmp_path, kind):
-    const_actor, const_qf = built(td3, tmp_path, stand_in_hypothesis="constant")
-    after_constant = torch.rand(3)  # the global stream after the constant-h agent's draws
-    actor, qf = built(td3, tmp_path, stand_in_hypothesis=kind)
-    assert torch.equal(torch.rand(3), after_constant)  # the folded copies drew nothing of their own
-    assert actor.fc1.weight.shape == (256, 1) and qf.fc1_weight.shape == (2, 256, 2)
-    assert actor.stand_in is None and qf.stand_in is None
+def test_the_folded_controls_start_as_the_constant_h_agent_of_the_seed_at_plain_width(td3, tmp_path):
+    const_actor, const_qf = networks(td3, 64)
+    h = source(td3, tmp_path, stand_in_hypothesis="constant").h0
+    actor, qf = copy.deepcopy(const_actor), copy.deepcopy(const_qf)
+    before = torch.get_rng_state()
+    fold_constant_h([actor.fc1, qf.fc1], 1, h)
+    assert torch.equal(torch.get_rng_state(), before)  # the fold draws nothing
+    assert actor.fc1.weight.shape == (256, 1) and qf.fc1.weight.shape == (2, 256, 2)
     s, a = torch.rand(7, 1) * 600, torch.rand(7, 1) * 12 - 6
+    hs = h.expand(7, -1)
     with torch.no_grad():
-        torch.testing.assert_close(actor(s), const_actor(s))
-        torch.testing.assert_close(qf(s, a), const_qf(s, a))
-        torch.testing.assert_close(qf.q2(s, a), const_qf.q2(s, a))
+        torch.testing.assert_close(actor(s), const_actor(s, hs))
+        torch.testing.assert_close(qf(s, a), const_qf(s, a, hs))
+        torch.testing.assert_close(qf.q(1, s, a), const_qf.q(1, s, a, hs))
         # the folded bias is W_h h + b; every other weight is the constant-h agent's
-        h = const_actor.stand_in[0]
         torch.testing.assert_close(actor.fc1.bias, const_actor.fc1.bias + const_actor.fc1.weight[:, 1:] @ h)
-        assert torch.equal(qf.fc1_weight, const_qf.fc1_weight[:, :, [0, 65]])
-        assert torch.equal(actor.fc2.weight, const_actor.fc2.weight) and torch.equal(qf.fc3_bias, const_qf.fc3_bias)
+        assert torch.equal(qf.fc1.weight, const_qf.fc1.weight[:, :, [0, 65]])
+        assert torch.equal(actor.fc2.weight, const_actor.fc2.weight) and torch.equal(qf.fc3.bias, const_qf.fc3.bias)
 
 
 def test_bias_step_gives_the_first_biases_k_times_the_learning_rate_and_start_only_does_not(td3, tmp_path,
@@ -151,7 +167,7 @@ def test_bias_step_gives_the_first_biases_k_times_the_learning_rate_and_start_on
     # the model file is a plain TD3's: its actor evaluates like any other
     model_file = run_dir_of(tmp_path / "bias-step") / "td3_alh.cleanrl_model"
     saved = torch.load(model_file, weights_only=True)
-    assert saved["actor"]["fc1.weight"].shape == (256, 1) and "stand_in" not in saved["actor"]
+    assert saved["actor"]["fc1.weight"].shape == (256, 1) and "hypothesis_model" not in saved
     returns = td3.evaluate_model(td3.Args(evaluate_model=str(model_file), eval_episodes=2, cuda=False, seed=8))
     assert len(returns) == 2 and np.isfinite(returns).all()
 

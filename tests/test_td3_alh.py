@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from alh_wrappers import HypothesisModel
 from cleanrl_alh.plumbing.errors import ConfigError
 from tests.conftest import (
     ROOT,
@@ -70,8 +71,9 @@ def test_smoke_run_on_multinorm(td3, tmp_path, monkeypatch, variant):
     # targets trail the online networks after soft updates
     assert not torch.equal(saved["actor"]["fc1.weight"], saved["target_actor"]["fc1.weight"])
     # the optimizers hold the networks' parameters, and M's encoder too only under no-detach
-    actor, qf = td3.build_agent(args, 1, gym.make(args.env_id).action_space, "cpu")
-    n_encoder = len(list(td3.HypothesisModel(1, 1, hidden_dim=16).encoder.parameters()))
+    h_dim = 64 if args.hypothesis else 0
+    actor, qf = td3.Actor(1, gym.make(args.env_id).action_space, h_dim), td3.TwinQNetwork(1, 1, h_dim)
+    n_encoder = len(list(HypothesisModel(1, 1, hidden_dim=16).encoder.parameters()))
     extra = n_encoder if args.hypothesis and not args.detach else 0
     assert len(ckpt["q_optimizer"]["param_groups"][0]["params"]) == len(list(qf.parameters())) + extra
     assert len(ckpt["actor_optimizer"]["param_groups"][0]["params"]) == len(list(actor.parameters())) + extra

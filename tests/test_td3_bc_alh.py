@@ -17,6 +17,7 @@ import torch
 import tyro
 from minari.data_collector import EpisodeBuffer
 
+from alh_wrappers import HypothesisModel
 from cleanrl_alh.plumbing import minari_datasets
 from cleanrl_alh.plumbing.command_line import parse_command_line
 from cleanrl_alh.plumbing.errors import ConfigError
@@ -163,7 +164,7 @@ def test_one_normalisation_reaches_buffer_evaluation_saved_model_and_evaluate_mo
     assert saved["dataset_id"] == DATASET and (saved["ref_min_score"], saved["ref_max_score"]) == REF
 
     # the evaluation env shows the policy normalised states, and h' adapts on them with the raw reward
-    model = bc.HypothesisModel(11, 3, hidden_dim=16)
+    model = HypothesisModel(11, 3, hidden_dim=16)
     with torch.no_grad():
         model.h0.normal_()
     env = make_eval_env(env_spec, saved["obs_mean"].numpy(), saved["obs_std"].numpy(), model)
@@ -200,7 +201,7 @@ def test_no_normalize_states_keeps_raw_states(bc):
 def test_the_evaluation_env_alone_and_with_the_hypothesis_wrapper_passes_check_env(bc):
     spec = gym.spec("Hopper-v4")
     mean, std = np.full(11, 0.5, np.float32), np.full(11, 2.0, np.float32)
-    model = bc.HypothesisModel(11, 3, hidden_dim=16)
+    model = HypothesisModel(11, 3, hidden_dim=16)
     for env in (bc.make_eval_env(spec, mean, std), bc.make_eval_env(spec, mean, std, model),
                 bc.make_eval_env(spec, mean, std, model, adaptive=False)):
         check_env_strict(env, allowed=UNAVOIDABLE_CHECK_ENV_WARNINGS, skip_render_check=True)
@@ -225,9 +226,9 @@ def test_smoke_run_of_every_method_and_ablation(bc, tmp_path, capsys, monkeypatc
     # spies: how the script asks the plug-in for h', and whether its evaluation envs adapt h'
     localized, adaptive, make_eval_env = spy_on_localized(bc, monkeypatch), [], bc.make_eval_env
 
-    def spy_make_eval_env(*a, **kw):
-        adaptive.append(kw.get("adaptive"))
-        return make_eval_env(*a, **kw)
+    def spy_make_eval_env(env_spec, obs_mean, obs_std, model=None, adaptive_h=True, reset_h=True):
+        adaptive.append(adaptive_h)
+        return make_eval_env(env_spec, obs_mean, obs_std, model, adaptive_h, reset_h)
 
     monkeypatch.setattr(bc, "make_eval_env", spy_make_eval_env)
     args = parse(bc, tmp_path, "--save-model", *VARIANTS[variant])
@@ -367,7 +368,7 @@ def test_evaluate_model_needs_the_model_file_alone(bc, models, tmp_path, monkeyp
     ("ALH+BC", ["--seed", "-1"], "--seed must be"),
     ("ALH+BC", ["--dataset-id", "test/hopper/noref-v0"],
      "--evaluate-model takes the model's flags from its file, so --dataset-id cannot apply; drop it."),
-    ("ALH+BC", ["--hidden-dim", "8", "--no-hypothesis"], "so --hidden-dim, --no-hypothesis cannot apply; drop them."),
+    ("ALH+BC", ["--hidden-dim", "8", "--no-hypothesis"], "so --no-hypothesis, --hidden-dim cannot apply; drop them."),
     ("TD3+BC", ["--no-adaptation"], "holds a model without hypotheses, so --no-adaptation cannot apply; drop it."),
 ])
 def test_evaluate_model_checks_its_flags(bc, models, model, flags, message):
@@ -414,12 +415,10 @@ def test_command_line_evaluate_checkpoint_with_zero_episodes_is_one_line(models)
 
 @pytest.mark.parametrize("dataset_id, hint", [
     ("alh-small/hopper/medium-v0",
-     "make it with `python -m experiments.offline.make_datasets --preset small --envs Hopper-v4 --kinds medium`."),
-    ("alh-d4rl/walker2d/medium-replay-v0",
-     "make it with `python -m experiments.offline.make_datasets --preset d4rl --envs Walker2d-v4 --kinds "
-     "medium-replay`."),
-    ("alh-mine/hopper/medium-v0", "no server has this project's alh- datasets: make it again with the "
-                                  "experiments.offline.make_datasets command that made it (its ids are"),
+     "make it with `python -m experiments.offline.make_datasets --dataset-id alh-small/hopper/medium-v0`"),
+    ("alh-mine/hopper/medium-v0",
+     "make it with `python -m experiments.offline.make_datasets --dataset-id alh-mine/hopper/medium-v0` (or "
+     "again with the command that made it)."),
     ("mujoco/hopper/medium-v0", "get it with `minari download mujoco/hopper/medium-v0` where there is internet."),
 ])
 def test_missing_dataset_hint_fits_the_id(bc, tmp_path, dataset_id, hint):
@@ -437,21 +436,24 @@ def test_make_datasets_hint_is_the_command_that_makes_that_dataset(bc):
             for kind in make_datasets.KINDS:
                 dataset_id = make_datasets.dataset_id(f"alh-{preset}", env_id, kind)
                 hint = minari_datasets.dataset_hint(dataset_id)
-                assert hint.startswith("make it with `"), dataset_id
+                assert "make it with `" in hint, dataset_id
                 python, dash_m, module, *argv = shlex.split(hint.split("`")[1])
                 assert (python, dash_m, module) == ("python", "-m", "experiments.offline.make_datasets")
                 opts = make_datasets.parse_args(argv)
                 assert opts.envs == [env_id] and kind in opts.kinds, dataset_id
                 assert make_datasets.dataset_id(opts.namespace, env_id, kind) == dataset_id
+    # an id of no preset: the command says what to do in one sentence
+    with pytest.raises(SystemExit):
+        make_datasets.parse_args(["--dataset-id", "alh-mine/hopper/medium-v0"])
 
 
 def test_authors_rollout_resets_h_once_per_evaluation(bc, tmp_path, monkeypatch):
     resets = []
     make_eval_env = bc.make_eval_env
 
-    def spy(*args, reset_hypothesis=True, **kwargs):
-        resets.append(reset_hypothesis)
-        return make_eval_env(*args, reset_hypothesis=reset_hypothesis, **kwargs)
+    def spy(env_spec, obs_mean, obs_std, model=None, adaptive=True, reset_h=True):
+        resets.append(reset_h)
+        return make_eval_env(env_spec, obs_mean, obs_std, model, adaptive, reset_h)
 
     monkeypatch.setattr(bc, "make_eval_env", spy)
     bc.main(parse(bc, tmp_path / "ours", *SMALL_HYPOTHESIS, "--total-timesteps", "20"))

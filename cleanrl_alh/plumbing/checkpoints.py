@@ -12,18 +12,20 @@ import random
 from collections.abc import Iterable
 
 import cloudpickle
+import gymnasium as gym
 import numpy as np
 import torch
 
-from alh_wrappers import HypothesisModel
+from alh_wrappers import HypothesisModel, HypothesisObservationWrapper
 from cleanrl_alh.plumbing.errors import ConfigError
-from cleanrl_alh.plumbing.obs_maps import BoundedObsScaling, HypothesisInput, ObsNormalization
+from cleanrl_alh.plumbing.obs_maps import Inputs, MappedObservation, ObsNormalization
 from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
 
 
-def load_checkpoint(path: str, script: str, required: Iterable[str] = ("args", "actor"), trusted: bool = False) -> dict:
-    """Load a file written by ``script`` (e.g. "td3_alh"): a saved model, or with ``trusted`` a
-    training checkpoint.
+def load_checkpoint(path: str, script: str | None, required: Iterable[str] = ("args", "actor"),
+                    trusted: bool = False) -> dict:
+    """Load a file written by ``script`` (e.g. "td3_alh"; None: by any agent script): a saved model, or with
+    ``trusted`` a training checkpoint.
 
     A saved model (``--save-model``) holds tensors and plain containers only, and is loaded with
     ``weights_only=True``: a model file from elsewhere cannot run code. A training checkpoint also
@@ -43,9 +45,10 @@ def load_checkpoint(path: str, script: str, required: Iterable[str] = ("args", "
     except Exception as e:
         raise ConfigError(f"cannot read checkpoint {path!r} ({type(e).__name__}): the file is corrupt or "
                           "not a checkpoint; use another one or start a fresh run.") from None
-    if not isinstance(ckpt, dict) or ckpt.get("script") != script or any(k not in ckpt for k in required):
-        raise ConfigError(f"{path!r} is not a {script}.py checkpoint (missing entries); was it written by "
-                          "another script?")
+    if not isinstance(ckpt, dict) or "script" not in ckpt or script not in (None, ckpt["script"]) \
+            or any(k not in ckpt for k in required):
+        what = f"a {script}.py checkpoint" if script else "an agent script's checkpoint"
+        raise ConfigError(f"{path!r} is not {what} (missing entries); was it written by another script?")
     return ckpt
 
 
@@ -85,7 +88,8 @@ def set_rng_state(state: dict, device: torch.device) -> None:
 
 
 def hypothesis_checkpoint(model: HypothesisModel | None) -> dict:
-    """A checkpoint's entries for the hypothesis model: its parameters and its two optimisers' states."""
+    """A checkpoint's entries for the hypothesis source: its parameters and its optimisers' states (a stand-in's
+    fixed h has none)."""
     if model is None:
         return {}
     return {"hypothesis_model": model.state_dict(), "hypothesis_optimizers": model.optimizer_state_dict()}
@@ -96,6 +100,14 @@ def load_hypothesis_checkpoint(model: HypothesisModel | None, saved: dict) -> No
     if model is not None:
         model.load_state_dict(saved["hypothesis_model"])
         model.load_optimizer_state_dict(saved["hypothesis_optimizers"])
+
+
+def online_checkpoint(obs, envs, replay_buffer: ReplayBuffer, model, outputs) -> dict:
+    """What every online script's checkpoint holds beside its networks and optimisers: the current observations, the
+    vector env's snapshot, the replay buffer, the hypothesis source's entries and the evaluations' outputs (an
+    EvalOutputs); ``resume_training`` puts them back."""
+    state = {**outputs.state_dict(), **hypothesis_checkpoint(model), "obs": obs, "envs": snapshot_envs(envs)}
+    return {**state, "replay_buffer": replay_buffer.state_dict()}
 
 
 def snapshot_envs(vector_env) -> dict:
@@ -118,39 +130,40 @@ def snapshot_envs(vector_env) -> dict:
     return {"pickled": cloudpickle.dumps(shallow), "mujoco": physics}
 
 
-def restore_envs(snapshot: dict, model=None, scaling: BoundedObsScaling | None = None,
-                 hyp_input: HypothesisInput | None = None):
-    """The vector env of ``snapshot_envs``; ``model`` goes back into every hypothesis wrapper
-    (a pickled HypothesisObservationWrapper drops its model), and with --normalize-obs the run's own
-    ObsNormalization (``scaling``) and hypothesis input map into the wrappers that hold pickled copies of them, so
-    that statistics fitted after the snapshot reach the envs."""
+def restore_envs(snapshot: dict, model=None, inputs: Inputs | None = None):
+    """The vector env of ``snapshot_envs``; ``model`` goes back into every hypothesis wrapper (a pickled
+    HypothesisObservationWrapper drops its model: its ``set_model``), and with --normalize-obs the run's own
+    ObsNormalization and hypothesis input map (``inputs``) into the wrappers that hold pickled copies of them
+    (``MappedObservation.set_map``, ``set_model``), so that statistics fitted after the snapshot reach the envs."""
     import mujoco
 
     vector_env = cloudpickle.loads(snapshot["pickled"])
+    normalized = inputs is not None and isinstance(inputs.obs, ObsNormalization)
     for env, saved in zip(vector_env.envs, snapshot["mujoco"], strict=True):
         if saved is not None:
             sim = env.unwrapped
             mujoco.mj_setState(sim.model, sim.data, saved[0], mujoco.mjtState.mjSTATE_INTEGRATION)
             sim.np_random.bit_generator.state = saved[1]
-        if model is not None:
-            env.set_wrapper_attr("model", model)
-        if isinstance(scaling, ObsNormalization):
-            env.set_wrapper_attr("func", scaling)  # the TransformObservation of ObsNormalization.wrap
-            if model is not None:
-                env.set_wrapper_attr("hypothesis_input", hyp_input)
+        while isinstance(env, gym.Wrapper):
+            if isinstance(env, HypothesisObservationWrapper) and model is not None and normalized:
+                env.set_model(model, inputs.hypothesis)
+            elif isinstance(env, HypothesisObservationWrapper) and model is not None:
+                env.set_model(model)
+            if isinstance(env, MappedObservation) and normalized:
+                env.set_map(inputs.obs)
+            env = env.env
     return vector_env
 
 
-def resume_training(saved: dict, envs, replay_buffer: ReplayBuffer, model: HypothesisModel | None, device,
-                    scaling: BoundedObsScaling | None = None, hyp_input: HypothesisInput | None = None):
-    """Put an online checkpoint's replay buffer, hypothesis model (with its optimisers), --normalize-obs statistics
-    (into ``scaling``), envs and random generators back; returns (envs, obs) to go on with. The networks and
-    their optimisers are the script's to load."""
+def resume_training(saved: dict, envs, replay_buffer: ReplayBuffer, model, device, inputs: Inputs | None = None):
+    """Put an online checkpoint's replay buffer, hypothesis source (a hypothesis model with its optimisers), the
+    --normalize-obs statistics (into ``inputs.obs``), envs and random generators back; returns (envs, obs) to go on
+    with. The networks and their optimisers are the script's to load."""
     replay_buffer.load_state_dict(saved["replay_buffer"])
     load_hypothesis_checkpoint(model, saved)
-    if isinstance(scaling, ObsNormalization):
-        scaling.load_state_dict(saved["obs_normalization"])
+    if inputs is not None and isinstance(inputs.obs, ObsNormalization):
+        inputs.obs.load_state_dict(saved["obs_normalization"])
     envs.close()
-    envs = restore_envs(saved["envs"], model, scaling, hyp_input)
+    envs = restore_envs(saved["envs"], model, inputs)
     set_rng_state(saved["rng"], device)
     return envs, saved["obs"]

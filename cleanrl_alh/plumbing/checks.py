@@ -10,6 +10,7 @@ from collections.abc import Callable, Iterable
 
 from cleanrl_alh.plumbing.env_ids import env_spec, is_multinorm
 from cleanrl_alh.plumbing.errors import ConfigError
+from cleanrl_alh.plumbing.hypotheses import mini_batch_size
 from cleanrl_alh.plumbing.rules import ALH_SWITCHES, EVAL_FIELDS, RUN_CONTROL_FIELDS, flag
 
 
@@ -71,11 +72,6 @@ def check_trains(total_timesteps: int, learning_starts: int, save_model: bool) -
                           "saved model would be untrained.")
 
 
-def mini_batch_size(batch_size: int, mini_batch: int | None) -> int:
-    """B_mini: --mini-batch-size, or half the batch."""
-    return batch_size // 2 if mini_batch is None else mini_batch
-
-
 def check_mini_batch(batch_size: int, mini_batch: int | None) -> None:
     b_mini = mini_batch_size(batch_size, mini_batch)
     if not 1 <= b_mini <= batch_size:
@@ -86,8 +82,8 @@ def check_mini_batch(batch_size: int, mini_batch: int | None) -> None:
 
 def check_online_args(args, rules: dict) -> None:
     """The checks every online script makes of its flags before anything is built: each numeric flag against
-    ``rules``, ALH-only switches, the budget, batch and buffer sizes, the env id, the MultiNormEnv-only flags and
-    the optional packages that flags need."""
+    ``rules``, ALH-only switches, the budget, batch and buffer sizes, the stand-in controls, the env id, the
+    MultiNormEnv-only flags and the optional packages that flags need."""
     check_ranges(args, rules)
     check_alh_only(args, ALH_SWITCHES)
     check_trains(args.total_timesteps, args.learning_starts, args.save_model)
@@ -98,6 +94,8 @@ def check_online_args(args, rules: dict) -> None:
         raise ConfigError(f"--buffer-size ({args.buffer_size}) must be at least --batch-size ({args.batch_size}).")
     if args.hypothesis:
         check_mini_batch(args.batch_size, args.mini_batch_size)
+    if args.hypothesis and getattr(args, "stand_in_hypothesis", "none") != "none":  # td3_alh.py's controls
+        raise ConfigError("--stand-in-hypothesis is a control for plain TD3: add --no-hypothesis, or drop it.")
     env_spec(args.env_id)  # an unknown id, or a module:id whose module does not import: one sentence
     for name in ("bias_scheme", "save_value_curves"):
         if getattr(args, name) and not is_multinorm(args.env_id):

@@ -1,5 +1,5 @@
 """Environment ids as ``gym.make`` reads them (``my_pkg:MyEnv-v0`` included), the spaces an agent needs, and
-MultiNormEnv's bias scheme (the start ranges of its training and evaluation episodes)."""
+--bias-scheme read from MultiNormEnv's own module (``envs.multinorm.BIAS_SCHEME``), which only that flag imports."""
 
 from __future__ import annotations
 
@@ -45,13 +45,13 @@ def is_multinorm(env_id: str) -> bool:
     return env_spec(env_id).entry_point == MULTINORM_ENTRY_POINT
 
 
-def check_env_spaces(env_id: str, env_kwargs: dict, learner: str) -> tuple[gym.spaces.Box, gym.spaces.Box]:
-    """The observation and action spaces of ``env_id``, made once to look: a one-sentence ConfigError for an env
-    that cannot be made, an action space that is not a Box (``learner``, e.g. "TD3", names who needs one), or an
-    observation space that is not a flat Box."""
+def check_env_spaces(env_id: str, learner: str, bias_scheme: bool = False) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    """The observation and action spaces of ``env_id`` (with --bias-scheme's kwargs), made once to look: a
+    one-sentence ConfigError for an env that cannot be made, an action space that is not a Box (``learner``, e.g.
+    "TD3", names who needs one), or an observation space that is not a flat Box."""
     env_spec(env_id)  # registers what gym.make needs (MultiNormEnv-v0, a module:id's module)
     try:
-        probe = gym.make(env_id, **env_kwargs)
+        probe = gym.make(env_id, **bias_scheme_kwargs(bias_scheme))
     except Exception as e:
         raise ConfigError(f"cannot make environment {env_id!r}: {e}") from None
     obs_space, act_space = probe.observation_space, probe.action_space
@@ -65,10 +65,18 @@ def check_env_spaces(env_id: str, env_kwargs: dict, learner: str) -> tuple[gym.s
 
 
 def bias_scheme_kwargs(bias_scheme: bool) -> dict:
-    """gym.make's kwargs for training episodes: under MultiNormEnv's --bias-scheme they start in U(200, 260)."""
-    return {"init_range": (200.0, 260.0)} if bias_scheme else {}
+    """gym.make's kwargs of training episodes: under --bias-scheme, MultiNormEnv's (``envs.multinorm.BIAS_SCHEME``)."""
+    if not bias_scheme:
+        return {}
+    from envs.multinorm import BIAS_SCHEME
+
+    return dict(BIAS_SCHEME["make"])
 
 
 def bias_scheme_eval_options(bias_scheme: bool) -> dict | None:
-    """reset's options for evaluation episodes: under --bias-scheme they still start from U(0, 600)."""
-    return {"init_range": (0.0, 600.0)} if bias_scheme else None
+    """reset's options of evaluation episodes: under --bias-scheme, MultiNormEnv's (they still start anywhere)."""
+    if not bias_scheme:
+        return None
+    from envs.multinorm import BIAS_SCHEME
+
+    return dict(BIAS_SCHEME["evaluation_reset"])

@@ -47,14 +47,15 @@ def write_value_curves(path: str, curves: dict[int, tuple[np.ndarray, np.ndarray
 
 
 class EvalOutputs:
-    """The evaluations' outputs beside eval.csv, in ``run_dir``: ``record`` after each evaluation, ``state_dict``
-    into every checkpoint, and ``saved`` (a checkpoint's entries) to go on from one. ``last_h`` is the h' the last
-    evaluation ended with (a tensor, or None): --authors-rollout's ALH-g acts on it, and the value curves and the
-    model file read it."""
+    """The evaluations' outputs beside eval.csv, in the folder of ``run`` (a ``run.Run``, whose --save-eval-states and
+    --save-value-curves they follow): ``record`` after each evaluation, ``state_dict`` into every checkpoint, and the
+    run's checkpoint (if it resumes one) to go on from. ``last_h`` is the h' the last evaluation ended with (a
+    tensor, or None): --authors-rollout's ALH-g acts on it, and the value curves and the model file read it."""
 
-    def __init__(self, run_dir: str, save_eval_states: bool, save_value_curves: bool, saved: dict | None = None):
-        self.run_dir, self.save_eval_states, self.save_value_curves = run_dir, save_eval_states, save_value_curves
-        saved = saved or {}
+    def __init__(self, run):
+        self.run_dir, self.save_eval_states = run.dir, run.args.save_eval_states
+        self.save_value_curves = run.args.save_value_curves
+        saved = run.checkpoint or {}
         self.eval_states, self.value_curves = saved.get("eval_states", {}), saved.get("value_curves", {})
         self.last_h = saved.get("last_eval_h")
 

@@ -1,5 +1,6 @@
 """Writing a run's files: every file atomically (``save_atomically``), every failed write one sentence
-(``OutputError``), and the record a run leaves when a loss stops it (``STOPPED``)."""
+(``OutputError``), and the name of the record a run leaves when a loss stops it (``STOPPED``, written by
+``run.Run.check_finite``)."""
 
 from __future__ import annotations
 
@@ -76,14 +77,3 @@ def write_npz(path: str, arrays: dict[str, np.ndarray]) -> None:
 def write_json(path: str, record: dict, indent: int | None = None) -> None:
     """json.dumps of ``record``, atomically."""
     save_atomically(json.dumps(record, indent=indent).encode(), path)
-
-
-def check_finite(losses: dict, step: int, run_dir: str) -> None:
-    """Stop the run with the loss's name and step when a loss is NaN or infinite. STOPPED in the run folder says
-    where, so that an experiment grid counts the stop as that run's result rather than retrying it."""
-    for name, value in losses.items():
-        if not value.isfinite().all():  # value: a tensor
-            write_json(os.path.join(run_dir, STOPPED), {"step": step, "loss": name, "value": str(value.item())})
-            raise FloatingPointError(
-                f"loss {name} became {value.item()} at step {step}; stopping. The last checkpoint "
-                f"(if any) in {run_dir} is kept from before the failure.")

@@ -1,12 +1,11 @@
 """Finding the offline script's Minari datasets: a local dataset by id, checked for what TD3+BC needs, with the
 spec of its evaluation environment; the sentence that says how to get a missing one (this project's alh- datasets
-are made by experiments.offline.make_datasets, any other is downloaded); and the evaluation environment a model file
-keeps, so that --evaluate-model needs no dataset."""
+are made by experiments.offline.make_datasets --dataset-id, any other is downloaded); and the evaluation
+environment a model file keeps, so that --evaluate-model needs no dataset."""
 
 from __future__ import annotations
 
 import os
-import re
 
 import gymnasium as gym
 import minari
@@ -15,31 +14,18 @@ from gymnasium.envs.registration import EnvSpec
 
 from cleanrl_alh.plumbing.errors import ConfigError
 
-# The ids experiments.offline.make_datasets gives its datasets, and its presets, envs and kinds (a test checks them
-# against it): no server has these datasets, so a missing one is made again, not downloaded.
-MADE_HERE = re.compile(r"alh-(?P<preset>[\w-]+)/(?P<env>\w+)/(?P<kind>[\w-]+)-v0")
-MADE_PRESETS = ("small", "d4rl")
-MADE_ENVS = {"hopper": "Hopper-v4", "halfcheetah": "HalfCheetah-v4", "walker2d": "Walker2d-v4"}
-MADE_KINDS = ("random", "medium", "medium-replay", "expert", "medium-expert")
-
 
 def local_dataset_ids():
     return sorted(minari.list_local_datasets())
 
 
 def dataset_hint(dataset_id):
-    """How to get a missing dataset: this project's own (alh-...) is made by experiments.offline.make_datasets, any
-    other is downloaded."""
+    """How to get a missing dataset: this project's own (alh-...) is made again by experiments.offline.make_datasets,
+    which reads the id itself (its presets, envs and kinds are its own), any other is downloaded."""
     if not dataset_id.startswith("alh-"):
         return f"get it with `minari download {dataset_id}` where there is internet"
-    made = MADE_HERE.fullmatch(dataset_id)
-    if made and made["preset"] in MADE_PRESETS and made["env"] in MADE_ENVS and made["kind"] in MADE_KINDS:
-        return (f"make it with `python -m experiments.offline.make_datasets --preset {made['preset']} --envs "
-                f"{MADE_ENVS[made['env']]} --kinds {made['kind']}`")
-    return ("no server has this project's alh- datasets: make it again with the experiments.offline.make_datasets "
-            "command "
-            f"that made it (its ids are alh-<preset>/<env>/<kind>-v0, with the presets {', '.join(MADE_PRESETS)} or "
-            f"its --namespace, the envs {', '.join(MADE_ENVS)}, the kinds {', '.join(MADE_KINDS)})")
+    return (f"no server has this project's alh- datasets: make it with `python -m experiments.offline.make_datasets "
+            f"--dataset-id {dataset_id}` (or again with the command that made it)")
 
 
 def missing_dataset(dataset_id):

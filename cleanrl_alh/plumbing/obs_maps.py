@@ -1,6 +1,7 @@
 """The maps between the env's raw states and the states the networks and the hypothesis model read: the scaling
 of bounded dimensions onto [-1, 1] (--scale-bounded-obs), the standardisation by the warm-up's statistics
-(--normalize-obs), and the hypothesis model's own input (--hypothesis-input-scale).
+(--normalize-obs), and the hypothesis model's own input (--hypothesis-input-scale); ``Inputs`` holds a run's, with
+the kwargs and reset options of --bias-scheme, and makes its envs.
 
 Each map is x -> (x - centre) / half_range per dimension, in float32, with ``raw`` its inverse and ``wrap`` the
 env wrapper that applies it, so that the replay buffer, the actor and the critics all see the mapped states.
@@ -16,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from cleanrl_alh.plumbing.env_ids import bias_scheme_eval_options, bias_scheme_kwargs
 from cleanrl_alh.plumbing.files import write_json
 from cleanrl_alh.plumbing.replay_buffer import ReplayBuffer
 
@@ -25,7 +27,7 @@ OBS_NORMALIZATION = "obs_normalization.json"  # --normalize-obs's statistics, in
 class BoundedObsScaling:
     """x -> (x - centre) / half_range on the observation dimensions whose Box has both bounds finite,
     mapping them onto [-1, 1]; the other dimensions pass unchanged ((x - 0) / 1 == x exactly), in float32.
-    ``wrap(env)`` puts it around an env as gymnasium's ``TransformObservation``; ``raw(y)`` maps back.
+    ``wrap(env)`` puts it around an env (``MappedObservation``); ``raw(y)`` maps back.
 
     Written here rather than with gymnasium's ``RescaleObservation`` (g x + b): (x - c) / h is exact at
     the bounds, where g x + b is off by a rounding for most values (and at 600 lands on 1 only by luck),
@@ -62,7 +64,24 @@ class BoundedObsScaling:
         return self.own_inverse(y)
 
     def wrap(self, env: gym.Env) -> gym.Env:
-        return gym.wrappers.TransformObservation(env, self, self.space)
+        return MappedObservation(env, self)
+
+
+class MappedObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """Observations x -> ``obs_map(x)`` in ``obs_map.space`` (gymnasium's TransformObservation with a public way
+    back): ``set_map`` puts the run's own map into a pickled copy (a checkpoint's envs), so that --normalize-obs
+    statistics fitted after the snapshot reach it."""
+
+    def __init__(self, env: gym.Env, obs_map: BoundedObsScaling):
+        gym.utils.RecordConstructorArgs.__init__(self, obs_map=obs_map)
+        gym.ObservationWrapper.__init__(self, env)
+        self.set_map(obs_map)
+
+    def set_map(self, obs_map: BoundedObsScaling) -> None:
+        self.obs_map, self.observation_space = obs_map, obs_map.space
+
+    def observation(self, observation):
+        return self.obs_map(observation)
 
 
 def obs_scaling(space: gym.spaces.Box, enabled: bool) -> BoundedObsScaling | None:
@@ -154,10 +173,8 @@ def fit_obs_normalization(normalization: ObsNormalization, replay_buffer: Replay
     standardise the states already stored (obs and next_obs) in place, record the statistics in
     ``run_dir``/OBS_NORMALIZATION and ``say`` so (and which dimensions did not vary); returns the current
     observations standardised (their first |s| columns: an ALH observation's h' stays as it is)."""
-    rows, columns = replay_buffer.rows[: replay_buffer.size], replay_buffer.columns
-    flat = normalization.fit(rows[:, columns["obs"]].cpu().numpy())
-    for name in ("obs", "next_obs"):
-        rows[:, columns[name]] = normalization.standardise(rows[:, columns[name]])
+    flat = normalization.fit(replay_buffer.stored("obs").cpu().numpy())
+    replay_buffer.map_states(normalization.standardise)
     obs = obs.copy()
     dim = len(normalization.centre)
     obs[:, :dim] = normalization.own(obs[:, :dim])  # the env already applied the inner map
@@ -209,3 +226,27 @@ def hypothesis_input(space: gym.spaces.Box, scale_bounded_obs: bool, choice: str
     if choice == "same" or bounded is None or (choice == "scaled") == scale_bounded_obs:
         return None
     return HypothesisInput((bounded, scale_bounded_obs))
+
+
+class Inputs:
+    """What an online run's envs give its agent, from its flags: gym.make's ``env_kwargs`` (--bias-scheme's training
+    start range, which every evaluation reset's ``eval_options`` override), the map of the states the buffer and the
+    networks read (``obs``: --scale-bounded-obs, --normalize-obs; None: raw states) and of the states M reads
+    (``hypothesis``: --hypothesis-input-scale; None: the networks' states). ``make(env_id)`` is gym.make with the
+    kwargs, wrapped in the ``obs`` map."""
+
+    def __init__(self, env_kwargs: dict, eval_options: dict | None, obs: BoundedObsScaling | None,
+                 hypothesis: HypothesisInput | None):
+        self.env_kwargs, self.eval_options, self.obs, self.hypothesis = env_kwargs, eval_options, obs, hypothesis
+
+    def make(self, env_id: str, **kwargs) -> gym.Env:
+        env = gym.make(env_id, **self.env_kwargs, **kwargs)
+        return env if self.obs is None else self.obs.wrap(env)
+
+
+def run_inputs(space: gym.spaces.Box, args, saved_normalization: dict | None = None) -> Inputs:
+    """The Inputs of an online script's flags (--bias-scheme, --scale-bounded-obs, --normalize-obs with a model
+    file's ``saved_normalization`` statistics, --hypothesis-input-scale) for an env of observation ``space``."""
+    obs = obs_map(space, args.scale_bounded_obs, args.normalize_obs, saved_normalization)
+    return Inputs(bias_scheme_kwargs(args.bias_scheme), bias_scheme_eval_options(args.bias_scheme), obs,
+                  hypothesis_input(space, args.scale_bounded_obs, args.hypothesis_input_scale, obs))

@@ -33,6 +33,15 @@ class ReplayBuffer:
         batch = self.rows[idx]
         return {name: batch[:, columns] for name, columns in self.columns.items()}
 
+    def stored(self, name):
+        """The stored rows of one field (a view: (size, its width))."""
+        return self.rows[: self.size, self.columns[name]]
+
+    def map_states(self, fn):
+        """Every stored state, obs and next_obs, replaced by ``fn`` of it (--normalize-obs fixing its statistics)."""
+        for name in ("obs", "next_obs"):
+            self.rows[: self.size, self.columns[name]] = fn(self.stored(name))
+
     def state_dict(self):
         return {"pos": self.pos, "size": self.size,
                 # clone: a field's columns come out contiguous, without the rest of the preallocated rows

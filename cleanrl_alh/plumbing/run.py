@@ -23,7 +23,7 @@ from cleanrl_alh.plumbing.checkpoints import load_checkpoint, rng_state
 from cleanrl_alh.plumbing.checks import check_same_flags, check_total_steps
 from cleanrl_alh.plumbing.errors import ConfigError
 from cleanrl_alh.plumbing.eval_csv import EVAL_CSV, write_eval_csv
-from cleanrl_alh.plumbing.files import check_finite, check_writable, save_atomically
+from cleanrl_alh.plumbing.files import STOPPED, check_writable, save_atomically, write_json
 
 
 def open_writer(run_dir: str, args, resumed_step: int | None = None) -> SummaryWriter:
@@ -62,6 +62,9 @@ class Run:
         self.checkpoint = None
         if args.resume:
             self.checkpoint = load_checkpoint(args.resume, script, required=required, trusted=True)
+            if any(isinstance(entry, dict) and "stand_in" in entry for entry in self.checkpoint.values()):
+                raise ConfigError(f"{args.resume!r} was written while a stand-in h lived inside the networks (up to "
+                                  "a8065e0): resume it with that revision, or start a fresh run.")
             check_same_flags(args, self.checkpoint["args"])
             check_total_steps(args.total_timesteps, self.checkpoint["step"])
             self.name, self.dir = self.checkpoint["run_name"], os.path.dirname(os.path.abspath(args.resume))
@@ -111,10 +114,26 @@ class Run:
                 self.writer.add_scalar("charts/episodic_return", final["episode"]["r"][i], global_step)
                 self.writer.add_scalar("charts/episodic_length", final["episode"]["l"][i], global_step)
 
-    def log_losses(self, losses: dict[str, torch.Tensor], global_step: int, prefix: str = "losses") -> None:
-        """Each loss (a scalar tensor) as ``prefix/name`` to TensorBoard: the only host synchronisations."""
+    def log_losses(self, losses: dict[str, torch.Tensor], global_step: int,
+                   hypothesis: dict[str, torch.Tensor] | None = None) -> None:
+        """Each loss (a one-element tensor) as ``losses/name`` to TensorBoard, and each of the hypothesis model's
+        (``hypothesis``) as ``hypothesis/name``: the only host synchronisations. A loss that is not finite stops the
+        run first (``check_finite``)."""
+        hypothesis = hypothesis or {}
+        self.check_finite({**losses, **hypothesis}, global_step)
+        for prefix, values in (("losses", losses), ("hypothesis", hypothesis)):
+            for name, value in values.items():
+                self.writer.add_scalar(f"{prefix}/{name}", value.item(), global_step)
+
+    def check_finite(self, losses: dict[str, torch.Tensor], global_step: int) -> None:
+        """Stop the run with the loss's name and step when a loss is NaN or infinite. STOPPED in the run folder says
+        where, so that an experiment grid counts the stop as that run's result rather than retrying it."""
         for name, value in losses.items():
-            self.writer.add_scalar(f"{prefix}/{name}", value.item(), global_step)
+            if not value.isfinite().all():
+                record = {"step": global_step, "loss": name, "value": str(value.item())}
+                write_json(os.path.join(self.dir, STOPPED), record)
+                raise FloatingPointError(f"loss {name} became {value.item()} at step {global_step}; stopping. The last "
+                                         f"checkpoint (if any) in {self.dir} is kept from before the failure.")
 
     def evaluation_due(self, global_step: int) -> bool:
         return (global_step + 1) % self.args.eval_frequency == 0
@@ -146,7 +165,7 @@ class Run:
         evaluations so far and every random generator's state. Non-finite ``losses`` stop the run first, so that
         the checkpoint before them is kept."""
         if losses:
-            check_finite(losses, step - 1, self.dir)
+            self.check_finite(losses, step - 1)
         save_atomically({**self.model_state(state), "step": step, "eval_rows": self.eval_rows,
                          "rng": rng_state(device)}, os.path.join(self.dir, "checkpoint.pt"))
 

@@ -37,22 +37,21 @@ command skips finished runs and resumes unfinished ones from their last checkpoi
 from __future__ import annotations
 
 import argparse
-import importlib
 import os
 import shutil
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from cleanrl_alh.plumbing.eval_csv import EVAL_CSV
+from cleanrl_alh.plumbing.evaluation import value_reader
 from cleanrl_alh.plumbing.files import STOPPED
-from cleanrl_alh.plumbing.obs_maps import obs_scaling
 from envs import VALUE_GRID, value_curve
 from experiments.case_study.measures import record_measures
 from experiments.shared.outputs import check_output_folder
 from experiments.shared.runner import ROOT, is_done, run_all, run_dir_inside
+from experiments.shared.runs import open_model
 
 
 def base_agent(agent: str) -> str:
@@ -120,7 +119,6 @@ def at_other_scale(agent: str) -> str:
 
 AGENT_SCRIPTS = {agent: "sac_alh" if agent.startswith("sac") else "td3_alh" for agent in AGENTS}
 DEFAULT_AGENTS = ["td3", "alh-g", "alh-a"]  # the paper's grid
-CRITICS = {"td3_alh": "QNetwork", "sac_alh": "SoftQNetwork"}  # each script's critic class
 SCHEMES = {"non-bias": [], "bias": ["--bias-scheme"]}
 CASE_STUDY_FLAGS = ["--env-id", "MultiNormEnv-v0", "--batch-size", "512", "--mini-batch-size", "128",
                     "--hypothesis-hidden-dim", "64", "--eval-episodes", "10", "--save-eval-states",
@@ -130,43 +128,34 @@ CLEANRL_WIDTH = ["--hidden-dim", "256"]
 DEFAULT_RESULTS = ROOT / "experiments" / "results" / "case_study"
 
 
-def record_value_curve(folder: Path) -> None:
+def record_value_curve(folder: Path):
     """After a run: the critic's value curve over VALUE_GRID at the end of training, with the h' left at
-    the end of the last evaluation episode for an ALH critic (as the authors did), as value_curve.npz;
-    the run's eval.csv, eval_states.npz and (runs with --save-value-curves) value_curves.npz beside it.
-    The critics are those of the script that made the run (the model file's "script"). A run that stopped
-    on a non-finite loss saved no model: its files up to there and stopped.json are what it leaves."""
+    the end of the last evaluation episode for an ALH critic (as the authors did; a control's fixed h for a
+    stand-in), as value_curve.npz; the run's eval.csv, eval_states.npz and (runs with --save-value-curves)
+    value_curves.npz beside it. The critics are those of the script that made the run, opened through its public
+    door (experiments.shared.runs.open_model); returns the opened model file. A run that stopped on a non-finite
+    loss saved no model: its files up to there and stopped.json are what it leaves (returns None)."""
     run = run_dir_inside(folder)
     for name in (EVAL_CSV, "eval_states.npz", "value_curves.npz", STOPPED):
         if (run / name).is_file():
             shutil.copy(run / name, folder / name)
     if (run / STOPPED).is_file():  # stopped on a non-finite loss: no model file, its value curves are what it has
-        return
+        return None
     (model_file,) = run.glob("*.cleanrl_model")
-    saved = torch.load(model_file, map_location="cpu", weights_only=True)
-    script = importlib.import_module(f"cleanrl_alh.{saved['script']}")
-    critic = getattr(script, CRITICS[saved["script"]])
-    stand_in = saved["qf1"].get("stand_in")  # td3_alh.py --stand-in-hypothesis: h read by the critics themselves
-    h_dim = saved["args"]["hypothesis_dim"] if saved["args"]["hypothesis"] or stand_in is not None else 0
-    width = saved["args"]["hidden_dim"]
-    extra = {} if stand_in is None else {"stand_in": stand_in}
-    qf1, qf2 = critic(1, 1, h_dim, width, **extra), critic(1, 1, h_dim, width, **extra)
-    qf1.load_state_dict(saved["qf1"])
-    qf2.load_state_dict(saved["qf2"])
-    h = saved["last_eval_h"] if saved["args"]["hypothesis"] else None
-    # a run with --scale-bounded-obs trained its critics on scaled states: they read the raw grid scaled
-    scaling = obs_scaling(gym.make(saved["args"]["env_id"]).observation_space,
-                          saved["args"]["scale_bounded_obs"])
-    raw, normalised = value_curve(script.twin_q_min(qf1, qf2, h, "cpu", scaling), VALUE_GRID)
+    # the file's own critics at the h' its last evaluation left (None without hypotheses), reading the raw grid
+    # mapped as their states were (--scale-bounded-obs)
+    file = open_model(model_file)
+    raw, normalised = value_curve(value_reader(file.critics, file.last_eval_h, "cpu", file.inputs.obs), VALUE_GRID)
     np.savez(folder / "value_curve.npz", grid=VALUE_GRID, raw=raw, normalised=normalised)
+    return file
 
 
 def record_run(folder: Path) -> None:
     """After a run: its value curve (record_value_curve) and, for a run with a hypothesis model, what its
-    hypothesis carries (measures.record_measures)."""
-    record_value_curve(folder)
-    if not (folder / STOPPED).is_file():
-        record_measures(folder)
+    hypothesis carries (measures.record_measures), from its model file opened once."""
+    file = record_value_curve(folder)
+    if file is not None:
+        record_measures(folder, file)
 
 
 def reuse_finished(todo, sources: list[Path]) -> int:

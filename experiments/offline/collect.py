@@ -13,8 +13,8 @@ import numpy as np
 import torch
 from minari.data_collector import EpisodeBuffer
 
-from cleanrl_alh import td3_alh
 from experiments.offline.d4rl import KINDS
+from experiments.shared.runs import open_model
 
 
 @dataclass
@@ -114,16 +114,15 @@ def episodes_of(dataset: minari.MinariDataset) -> list[Episode]:
 
 
 def load_policy(model_path: Path, env_id: str) -> Callable[[np.ndarray], np.ndarray]:
-    """The deterministic action of a saved td3_alh.py model (``--save-model``), on the CPU.
+    """The deterministic action of a saved td3_alh.py model (``--save-model``) in ``env_id``, on the CPU.
 
-    The actor is td3_alh.py's own class, so the behaviour policy is exactly the network the run
-    trained and evaluated; a model file holds tensors only and loads with weights_only=True."""
-    saved = torch.load(model_path, map_location="cpu", weights_only=True)
-    env = gym.make(env_id)
-    actor = td3_alh.Actor(env.observation_space.shape[0], env.action_space, 0, saved["args"].get("hidden_dim", 256))
-    env.close()
-    actor.load_state_dict(saved["actor"])
-    actor.eval()
+    The model file is opened through td3_alh.py's public door (experiments.shared.runs.open_model), so the behaviour
+    policy is exactly the network the run trained and evaluated; a model file holds tensors only and loads with
+    weights_only=True."""
+    file = open_model(model_path)
+    if file.args.env_id != env_id:
+        raise RuntimeError(f"{model_path} holds a policy of {file.args.env_id}, not of {env_id}.")
+    actor = file.actor.eval()
 
     def act(obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():

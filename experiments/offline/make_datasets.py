@@ -177,7 +177,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--torch-threads", type=int, default=1)
     parser.add_argument("--namespace", help="default: alh-<preset>")
     parser.add_argument("--overwrite", action="store_true", help="make existing datasets again")
+    parser.add_argument("--dataset-id", help="make this one dataset, alh-<preset>/<env>/<kind>-v0: its preset, env "
+                                             "and kind (what td3_bc_alh.py asks for when a dataset is missing)")
     opts = parser.parse_args(argv)
+    if opts.dataset_id:
+        try:
+            opts.preset, env_id, kind = parse_made_id(opts.dataset_id)
+        except ValueError as error:
+            parser.error(str(error))
+        opts.envs, opts.kinds = [env_id], [kind]
     for key, value in PRESETS[opts.preset].items():
         if getattr(opts, key) is None:
             setattr(opts, key, value)
@@ -191,6 +199,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(error)
     check_output_folder(opts.work_dir, "the behaviour runs' folder", "--work-dir")
     return opts
+
+
+def parse_made_id(made_id: str) -> tuple[str, str, str]:
+    """(preset, env id, kind) of a dataset id this command gives with a preset's namespace
+    (``alh-small/hopper/medium-v0``); a ValueError that says what to do for any other id."""
+    namespace, _, rest = made_id.partition("/")
+    env_name, _, name = rest.partition("/")
+    preset, kind = namespace.removeprefix("alh-"), name.removesuffix("-v0")
+    envs = {name: env_id for env_id, name in ENV_NAMES.items()}
+    if not namespace.startswith("alh-") or preset not in PRESETS or env_name not in envs or kind not in KINDS:
+        raise ValueError(f"--dataset-id {made_id!r} is not alh-<preset>/<env>/<kind>-v0 of a preset "
+                         f"({', '.join(PRESETS)}), an env ({', '.join(envs)}) and a kind ({', '.join(KINDS)}): "
+                         "make it again with the command that made it (its --namespace and flags).")
+    return preset, envs[env_name], kind
 
 
 def check_opts(opts: argparse.Namespace) -> str | None:

@@ -1,5 +1,6 @@
 """The one reader of run folders: which folders of a results folder hold finished runs, and the files a run leaves
-there (eval.csv, done.json, eval_states.npz, value_curve.npz and value_curves.npz).
+there (eval.csv, done.json, eval_states.npz, value_curve.npz and value_curves.npz; its model file through the
+script's public door, ``open_model``).
 
 A run folder is named ``<a>__<b>__seed<k>``: ``<env id or dataset>__<variant or method>`` in a sweep
 (experiments/sweep.py, a dataset id with '.' for '/'), ``<agent>__<scheme>`` in the case study
@@ -20,8 +21,8 @@ import numpy as np
 from cleanrl_alh.plumbing.eval_csv import EVAL_CSV, RETURN, SCORE, eval_columns, read_eval_csv
 from experiments.shared.runner import DONE, read_done
 
-__all__ = ["FOLDER", "finished_runs", "read_done", "read_eval_arrays", "read_eval_states", "read_value_curves",
-           "sweep_curves", "sweep_runs", "value_column"]
+__all__ = ["FOLDER", "finished_runs", "open_model", "read_done", "read_eval_arrays", "read_eval_states",
+           "read_value_curves", "sweep_curves", "sweep_runs", "value_column"]
 
 FOLDER = re.compile(r"^(?P<a>[^_]+(?:_[^_]+)*?)__(?P<b>[\w-]+)__seed(?P<seed>\d+)$")
 
@@ -112,3 +113,16 @@ def read_value_curves(folder: Path, last_step: int) -> tuple[np.ndarray, dict[in
             return v["grid"], dict(zip(v["steps"].tolist(), v["normalised"], strict=True))
     with np.load(folder / "value_curve.npz") as v:
         return v["grid"], {last_step: v["normalised"]}
+
+
+def open_model(path: Path, **flags):
+    """A run's model file opened through the public door of the script that wrote it, its ``load_model`` (read once:
+    the file's flags, with ``flags`` replacing some, its networks, hypothesis source and input maps, on the CPU; a
+    ``cleanrl_alh.plumbing.model_files.ModelFile``). The script's name is the file's own."""
+    import importlib
+
+    from cleanrl_alh.plumbing.model_files import read_model_file
+
+    entries = read_model_file(str(path))
+    script = importlib.import_module(f"cleanrl_alh.{entries['script']}")
+    return script.load_model((str(path), entries), "cpu", **flags)

@@ -1,12 +1,12 @@
-"""alh_wrappers.diagnostics: the measures of what a hypothesis carries, on a model built to be constant and on one
-built to vary, with exact expectations."""
+"""experiments.case_study.measures: the measures of what a hypothesis carries, on a model built to be constant and
+on one built to vary, with exact expectations."""
 
 import math
 
 import torch
 
 from alh_wrappers import HypothesisModel
-from alh_wrappers.diagnostics import angle_degrees, embedding_measures, hypothesis_measures, spread
+from experiments.case_study.measures import angle_degrees, embedding_measures, hypothesis_measures, spread
 
 
 def tuples(states):
